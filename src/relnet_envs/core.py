@@ -45,6 +45,7 @@ class StepResult:
 class VectorCore(Protocol):
     """A batched, functional world model (see the module docstring)."""
 
+    agents: tuple[str, ...]
     n_agents: int
     n_actions: int
     max_steps: int

@@ -98,6 +98,7 @@ class SwitchCore:
 
     def __init__(self, config: SwitchConfig | None = None) -> None:
         self.config = config or SwitchConfig()
+        self.agents = self.config.agents
         self.n_agents = self.config.n_agents
         self.max_steps = self.config.max_steps
         self.obs_dim = self.config.obs_dim

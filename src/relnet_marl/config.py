@@ -1,0 +1,230 @@
+"""Typed configuration: one dataclass per component, defaults = the paper's settings.
+
+``TrainConfig`` nests them; every field can be overridden from a YAML/JSON file
+(nested mappings) or from ``key=value`` strings with dotted keys
+(``learner.lr=5e-4``), and the resolved config is saved with each run
+(``TrainConfig.to_dict``), so a run directory says exactly what produced it.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import itertools
+import json
+import textwrap
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A bad key or value; the message is meant for the user."""
+
+
+@dataclass
+class EnvConfig:
+    name: str = "switch"
+    """The world: ``switch`` or ``resource_grid``."""
+    n_agents: int = 2
+    """Switch: number of agents (2-4; red, blue, green, yellow in that order)."""
+    scenario: str | None = None
+    """ResourceGrid: the scenario (e.g. ``rc``, ``rc_rm``, ``drc_rm``, ``rc_bc``)."""
+
+
+@dataclass
+class RewardConfig:
+    aggregator: str = "relational"
+    """How per-agent rewards become the reward the learner sees: ``relational`` or ``sum``."""
+    graph: str | None = None
+    """Relational network: a registered name (``a`` ... ``i``) or a JSON/YAML file;
+    unset means self-loops of weight 1 on the env's agents (= VDN)."""
+
+
+@dataclass
+class MixerConfig:
+    name: str = "vdn"
+    """Value mixer: ``vdn`` (sum), ``qmix`` (monotonic hyper-network), ``none`` (independent)."""
+    embed_dim: int = 32
+    """QMIX: width of the mixing layer."""
+    hypernet_dim: int = 64
+    """QMIX: hidden width of the hyper-networks that produce the mixing weights."""
+
+
+@dataclass
+class NetworkConfig:
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of each agent's MLP (ReLU)."""
+    shared: bool = False
+    """One network for all agents, with a one-hot agent id appended to the observation."""
+
+
+@dataclass
+class ReplayConfig:
+    capacity: int = 50_000
+    """Transitions kept per seed (oldest overwritten)."""
+    batch_size: int = 32
+    """Transitions per gradient step, drawn uniformly from the seed's own memory."""
+
+
+@dataclass
+class LearnerConfig:
+    lr: float = 1e-3
+    """Adam learning rate."""
+    gamma: float = 0.99
+    """Discount factor of the TD target."""
+    grad_steps: int = 10
+    """Gradient steps after each training episode."""
+    target_every: int = 200
+    """Copy the online networks into the target networks every this many episodes."""
+
+
+@dataclass
+class ExplorationConfig:
+    eps_start: float = 1.0
+    """Epsilon of the epsilon-greedy behaviour policy at episode 0."""
+    eps_end: float = 0.05
+    """Epsilon after annealing (kept for the rest of training)."""
+    anneal_fraction: float = 0.5
+    """Epsilon falls linearly over this fraction of the episode budget."""
+
+
+@dataclass
+class RunConfig:
+    episodes: int | None = None
+    """Training episodes per seed; unset means the env's default budget."""
+    seeds: tuple[int, ...] = (0,)
+    """The population: one independent run per seed, trained together."""
+    test_every: int = 50
+    """A greedy test episode every this many training episodes (and one at the end)."""
+    checkpoint_every: int = 1000
+    """Write the checkpoint every this many episodes (and at the end)."""
+    freeze: tuple[str, ...] = ()
+    """``agent@episode`` entries: stop updating that agent's network after that episode."""
+    tensorboard: bool = True
+    """Also log to TensorBoard in the run directory when ``tensorboard`` is installed."""
+
+
+@dataclass
+class TrainConfig:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    mixer: MixerConfig = field(default_factory=MixerConfig)
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    learner: LearnerConfig = field(default_factory=LearnerConfig)
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        """Plain nested dict (tuples as lists), as saved in ``config.json``."""
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """The defaults, overridden by a nested mapping such as a config file's."""
+        config = cls()
+        config.update(data)
+        return config
+
+    def update(self, data: object) -> None:
+        """Override fields from a nested mapping; unknown keys are errors."""
+        if not isinstance(data, dict):
+            raise ConfigError("a config must be a mapping of sections")
+        for section, values in data.items():
+            if not isinstance(values, dict):
+                raise ConfigError(f"config section {section!r} must be a mapping")
+            for key, value in values.items():
+                self.set(f"{section}.{key}", value)
+
+    def set(self, key: str, value: object) -> None:
+        """Set the field ``section.name`` from a value or from command-line text."""
+        section, _, name = key.partition(".")
+        target = getattr(self, section, None) if section in _sections() else None
+        if target is None or name not in {f.name for f in dataclasses.fields(target)}:
+            raise ConfigError(f"unknown config key {key!r} (see `relnet train --help`)")
+        kind = typing.get_type_hints(type(target))[name]
+        setattr(target, name, _coerce(kind, value, key))
+
+
+def _sections() -> list[str]:
+    return [f.name for f in dataclasses.fields(TrainConfig)]
+
+
+def _coerce(kind: Any, value: object, key: str) -> Any:
+    """``value`` (a Python value or command-line text) as an instance of ``kind``."""
+    origin, args = typing.get_origin(kind), typing.get_args(kind)
+    if origin in (typing.Union, types.UnionType):
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null", "")):
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(inner, value, key)
+    if origin is tuple:
+        items = value.split(",") if isinstance(value, str) else value
+        if not isinstance(items, list | tuple):
+            raise ConfigError(f"{key}: expected a comma-separated list, got {value!r}")
+        return tuple(_coerce(args[0], v.strip() if isinstance(v, str) else v, key) for v in items)
+    if kind is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "1", "yes", "false", "0", "no"):
+            return value.lower() in ("true", "1", "yes")
+        raise ConfigError(f"{key}: expected true or false, got {value!r}")
+    if kind in (int, float):
+        if isinstance(value, bool) or (kind is int and isinstance(value, float)):
+            raise ConfigError(f"{key}: expected {kind.__name__}, got {value!r}")
+        try:
+            return kind(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{key}: expected {kind.__name__}, got {value!r}") from None
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected text, got {value!r}")
+        return value
+    raise TypeError(f"config field type {kind!r} is not supported")  # a bug in this module
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a YAML or JSON config file (a nested mapping of sections)."""
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())  # YAML is a superset of JSON
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {str(path)!r}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        first = str(exc).splitlines()[0]
+        raise ConfigError(f"config file {str(path)!r} is malformed: {first}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config file {str(path)!r} must hold a mapping of sections")
+    return data
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The attribute docstrings of a dataclass (the string right after each field)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, nxt in itertools.pairwise(body):
+        is_doc = isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant)
+        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and is_doc:
+            docs[node.target.id] = " ".join(str(nxt.value.value).split())
+    return docs
+
+
+def describe_keys() -> str:
+    """Every ``section.key``, its default and its docstring: the help for ``--set``."""
+    lines = []
+    default = TrainConfig()
+    for section in _sections():
+        sub = getattr(default, section)
+        docs = field_docs(type(sub))
+        for f in dataclasses.fields(sub):
+            value = getattr(sub, f.name)
+            shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+            lines.append(f"  {section}.{f.name} = {shown}\n      {docs.get(f.name, '')}")
+    return "\n".join(lines)

@@ -1,0 +1,62 @@
+"""Per-seed replay memory: preallocated tensors with a leading seed dimension.
+
+Each seed has its own ring of ``capacity`` transitions (its own write position and
+fill level), so seeds never see each other's experience; adding an episode for all
+seeds and sampling a batch for all seeds are each a few tensor operations.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import torch
+
+FieldSpec = Mapping[str, tuple[tuple[int, ...], torch.dtype]]
+
+
+class Replay:
+    """Ring memories for S seeds; fields ``name -> (S, capacity, *shape)`` tensors."""
+
+    def __init__(self, n_seeds: int, capacity: int, fields: FieldSpec) -> None:
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be positive, got {capacity}")
+        self.n_seeds, self.capacity = n_seeds, capacity
+        self.data = {
+            name: torch.zeros((n_seeds, capacity, *shape), dtype=dtype)
+            for name, (shape, dtype) in fields.items()
+        }
+        self.pos_S = torch.zeros(n_seeds, dtype=torch.long)
+        self.size_S = torch.zeros(n_seeds, dtype=torch.long)
+        self._row_S1 = torch.arange(n_seeds).unsqueeze(1) * capacity
+
+    def add(self, episode: Mapping[str, torch.Tensor], length_S: torch.Tensor) -> None:
+        """Store each seed's first ``length_S[s]`` steps of ``episode`` fields ``(S, T, ...)``."""
+        S, C = self.n_seeds, self.capacity
+        T = next(iter(episode.values())).shape[1]
+        assert length_S.shape == (S,), (tuple(length_S.shape), S)
+        valid_ST = torch.arange(T).unsqueeze(0) < length_S.unsqueeze(1)
+        slot_ST = self._row_S1 + (self.pos_S.unsqueeze(1) + torch.arange(T)) % C
+        slots = slot_ST[valid_ST]
+        for name, store in self.data.items():
+            values = episode[name]
+            assert values.shape[:2] == (S, T), (name, tuple(values.shape), (S, T))
+            store.view(S * C, *store.shape[2:])[slots] = values[valid_ST]
+        self.pos_S = (self.pos_S + length_S) % C
+        self.size_S = torch.clamp(self.size_S + length_S, max=C)
+
+    def sample(self, u_SN: torch.Tensor) -> dict[str, torch.Tensor]:
+        """A batch ``(S, N, ...)`` per field; ``u_SN`` uniforms in [0, 1) pick the indices.
+
+        The caller supplies the randomness so that each seed's draws come from its own
+        stream. Every seed must hold at least one transition.
+        """
+        assert bool((self.size_S > 0).all()), "sampling from an empty replay memory"
+        idx_SN = torch.minimum(
+            (u_SN * self.size_S.unsqueeze(1)).long(), self.size_S.unsqueeze(1) - 1
+        )
+        flat = (self._row_S1 + idx_SN).reshape(-1)
+        S, N = u_SN.shape
+        return {
+            name: store.view(S * self.capacity, *store.shape[2:])[flat].view(S, N, *store.shape[2:])
+            for name, store in self.data.items()
+        }

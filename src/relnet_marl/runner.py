@@ -1,0 +1,413 @@
+"""Training a population of seeds: batched rollouts, the schedule, and the run directory.
+
+All seeds step through the env core together (one env copy per seed, in lock step;
+copies that finish early idle until the slowest is done), act through one batched
+forward pass, store into their own replay memories and update in one optimiser step.
+Each seed draws its randomness (initial weights, exploration, replay batches) from its
+own generators, seeded from ``(seed, purpose)``; with deterministic torch algorithms
+the same config and seeds give bit-identical results on CPU.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from relnet_marl.aggregators import AGGREGATORS
+from relnet_marl.config import TrainConfig
+from relnet_marl.envs import default_episodes, make_core
+from relnet_marl.graphs import RelationalGraph, resolve_graph, self_loops
+from relnet_marl.learner import Learner
+from relnet_marl.mixers import MIXERS, MixerSpec
+from relnet_marl.networks import AgentNetworks
+from relnet_marl.replay import Replay
+from relnet_marl.stats import mean_ci95
+
+_INIT, _EXPLORE = 0, 1  # purposes of the per-seed random streams
+
+
+def seed_generators(seeds: Sequence[int], purpose: int) -> list[torch.Generator]:
+    """One torch generator per seed, independent across seeds and purposes."""
+    gens = []
+    for seed in seeds:
+        state = np.random.SeedSequence([seed, purpose]).generate_state(1, np.uint64)[0]
+        gens.append(torch.Generator().manual_seed(int(state)))
+    return gens
+
+
+def parse_freeze(
+    entries: Sequence[str], agents: Sequence[str], episodes: int
+) -> dict[int, list[int]]:
+    """``["yellow@1000"]`` -> ``{1000: [index of yellow]}`` (frozen after that episode)."""
+    schedule: dict[int, list[int]] = {}
+    for entry in entries:
+        agent, sep, at = entry.partition("@")
+        if not sep or agent not in agents or not at.isdigit():
+            raise ValueError(
+                f"bad freeze {entry!r}: expected AGENT@EPISODE with AGENT one of {list(agents)}"
+            )
+        if not 0 <= int(at) < episodes:
+            raise ValueError(f"freeze {entry!r}: episode must be in [0, {episodes})")
+        schedule.setdefault(int(at), []).append(agents.index(agent))
+    return schedule
+
+
+def validate(config: TrainConfig) -> None:
+    """Reject settings that cannot make a run, with a message naming the setting."""
+    run, lrn, rep, exp = config.run, config.learner, config.replay, config.exploration
+    checks = [
+        (
+            run.episodes is None or run.episodes > 0,
+            f"run.episodes must be positive, got {run.episodes}",
+        ),
+        (len(run.seeds) > 0, "run.seeds must name at least one seed"),
+        (len(set(run.seeds)) == len(run.seeds), f"run.seeds has duplicates: {list(run.seeds)}"),
+        (run.test_every > 0, f"run.test_every must be positive, got {run.test_every}"),
+        (
+            run.checkpoint_every > 0,
+            f"run.checkpoint_every must be positive, got {run.checkpoint_every}",
+        ),
+        (
+            rep.capacity > 0 and rep.batch_size > 0,
+            "replay.capacity and replay.batch_size must be positive",
+        ),
+        (lrn.grad_steps >= 0, f"learner.grad_steps must be >= 0, got {lrn.grad_steps}"),
+        (lrn.target_every > 0, f"learner.target_every must be positive, got {lrn.target_every}"),
+        (lrn.lr > 0, f"learner.lr must be positive, got {lrn.lr}"),
+        (0.0 <= lrn.gamma <= 1.0, f"learner.gamma must be in [0, 1], got {lrn.gamma}"),
+        (0.0 <= exp.eps_end <= 1.0 and 0.0 <= exp.eps_start <= 1.0, "epsilons must be in [0, 1]"),
+        (0.0 < exp.anneal_fraction <= 1.0, "exploration.anneal_fraction must be in (0, 1]"),
+        (all(h > 0 for h in config.network.hidden), "network.hidden widths must be positive"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ValueError(message)
+
+
+@dataclass
+class _EpisodeBuffers:
+    """One episode of all seeds, preallocated: ``(S, T + 1, ...)`` (index t+1 = after step t)."""
+
+    obs: torch.Tensor
+    mask: torch.Tensor
+    alive: torch.Tensor
+    state: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+
+    @classmethod
+    def allocate(cls, S: int, T: int, A: int, n_obs: int, K: int, D: int) -> _EpisodeBuffers:
+        return cls(
+            obs=torch.zeros(S, T + 1, A, n_obs),
+            mask=torch.zeros(S, T + 1, A, K, dtype=torch.bool),
+            alive=torch.zeros(S, T + 1, A, dtype=torch.bool),
+            state=torch.zeros(S, T + 1, D),
+            action=torch.zeros(S, T + 1, A, dtype=torch.long),
+            reward=torch.zeros(S, T + 1, A),
+        )
+
+    def transitions(self) -> dict[str, torch.Tensor]:
+        """Replay fields ``(S, T, ...)``; step t's transition is index t -> t + 1."""
+        return {
+            "obs": self.obs[:, :-1],
+            "next_obs": self.obs[:, 1:],
+            "next_mask": self.mask[:, 1:],
+            "alive": self.alive[:, :-1],
+            "next_alive": self.alive[:, 1:],
+            "state": self.state[:, :-1],
+            "next_state": self.state[:, 1:],
+            "action": self.action[:, :-1],
+            "reward": self.reward[:, :-1],
+        }
+
+
+class Trainer:
+    """A population of independent runs (one per seed) of a CTDE value-factorisation learner."""
+
+    def __init__(self, config: TrainConfig, graph: RelationalGraph | None = None) -> None:
+        validate(config)
+        torch.use_deterministic_algorithms(True)
+        self.config = config
+        self.core = make_core(config.env)
+        self.agents: tuple[str, ...] = tuple(self.core.agents)
+        if graph is None:
+            spec = config.reward.graph
+            graph = resolve_graph(spec) if spec else self_loops(self.agents, "self-loops")
+        self.graph = graph.for_agents(self.agents)
+        self.seeds = list(config.run.seeds)
+        self.episodes = config.run.episodes or default_episodes(config.env)
+        self.freeze_at = parse_freeze(config.run.freeze, self.agents, self.episodes)
+
+        core, S, A = self.core, len(self.seeds), len(self.agents)
+        n_obs, K, D, T = core.obs_dim, core.n_actions, core.state_dim, core.max_steps
+        init = seed_generators(self.seeds, _INIT)
+        net = AgentNetworks(A, n_obs, K, config.network.hidden, init, config.network.shared)
+        mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, D, config.mixer, init))
+        aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
+        self.learner = Learner(net, mixer, aggregator, config.learner)
+        self.replay = Replay(
+            S,
+            config.replay.capacity,
+            {
+                "obs": ((A, n_obs), torch.float32),
+                "next_obs": ((A, n_obs), torch.float32),
+                "next_mask": ((A, K), torch.bool),
+                "alive": ((A,), torch.bool),
+                "next_alive": ((A,), torch.bool),
+                "state": ((D,), torch.float32),
+                "next_state": ((D,), torch.float32),
+                "action": ((A,), torch.long),
+                "reward": ((A,), torch.float32),
+            },
+        )
+        self._explore_gens = seed_generators(self.seeds, _EXPLORE)
+        self._buf = _EpisodeBuffers.allocate(S, T, A, n_obs, K, D)
+        self.episode = 0
+
+    def epsilon(self, episode: int) -> float:
+        """The linear schedule: ``eps_start`` to ``eps_end`` over the annealing episodes."""
+        cfg = self.config.exploration
+        span = max(1.0, cfg.anneal_fraction * self.episodes)
+        return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(1.0, episode / span)
+
+    def _draw(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """This episode's uniforms for every seed, from each seed's own stream:
+        exploration ``(S, T, A, K + 1)`` and replay picks ``(G, S, N)``."""
+        S, A, K, T = len(self.seeds), len(self.agents), self.core.n_actions, self.core.max_steps
+        G, N = self.config.learner.grad_steps, self.config.replay.batch_size
+        n_explore = T * A * (K + 1)
+        u = torch.stack(
+            [
+                torch.rand(n_explore + G * N, generator=g, dtype=torch.float64)
+                for g in self._explore_gens
+            ]
+        )
+        return u[:, :n_explore].view(S, T, A, K + 1), u[:, n_explore:].reshape(S, G, N).transpose(
+            0, 1
+        )
+
+    def rollout(
+        self, epsilon: float, noise_STAK: torch.Tensor | None
+    ) -> tuple[np.ndarray, torch.Tensor]:
+        """One episode of every seed into the episode buffers.
+
+        Returns per-agent undiscounted returns ``(S, A)`` and each seed's number of
+        steps taken before all its agents finished or time ran out, ``length_S``.
+        ``noise_STAK`` None means greedy actions (a test episode).
+        """
+        core, buf, net = self.core, self._buf, self.learner.net
+        S, A = len(self.seeds), len(self.agents)
+        state = core.reset(S)
+        alive_SA = np.ones((S, A), dtype=bool)
+        returns_SA = np.zeros((S, A))
+        t = 0
+        with torch.no_grad():
+            while True:
+                buf.obs[:, t] = torch.from_numpy(core.observe(state))
+                buf.mask[:, t] = torch.from_numpy(core.action_mask(state))
+                buf.alive[:, t] = torch.from_numpy(alive_SA)
+                buf.state[:, t] = torch.from_numpy(core.global_state(state))
+                if t == core.max_steps or not alive_SA.any():
+                    break
+                q_SAK = net(buf.obs[:, t].unsqueeze(2)).squeeze(2)
+                action_SA = q_SAK.masked_fill(~buf.mask[:, t], -torch.inf).argmax(2)
+                if noise_STAK is not None:
+                    u_SAK = noise_STAK[:, t]
+                    random_SA = u_SAK[..., 1:].masked_fill(~buf.mask[:, t], -1.0).argmax(2)
+                    action_SA = torch.where(u_SAK[..., 0] < epsilon, random_SA, action_SA)
+                buf.action[:, t] = action_SA
+                state, result = core.step(state, action_SA.numpy())
+                buf.reward[:, t] = torch.from_numpy(result.reward_BA)
+                returns_SA += result.reward_BA
+                alive_SA = alive_SA & ~result.terminated_BA
+                t += 1
+        length_S = buf.alive[:, :t].any(dim=2).sum(dim=1)
+        return returns_SA, length_S
+
+    def test_episode(self) -> np.ndarray:
+        """Greedy returns ``(S, A)`` of every seed's current policy."""
+        returns_SA, _ = self.rollout(0.0, None)
+        return returns_SA
+
+    def train_episode(self) -> tuple[np.ndarray, float, np.ndarray]:
+        """One training episode plus its gradient steps, for every seed.
+
+        Returns the training returns ``(S, A)``, the epsilon used and the mean loss ``(S,)``.
+        """
+        eps = self.epsilon(self.episode)
+        noise_STAK, picks_GSN = self._draw()
+        returns_SA, length_S = self.rollout(eps, noise_STAK)
+        self.replay.add(self._buf.transitions(), length_S)
+        loss_S = torch.zeros(len(self.seeds))
+        for u_SN in picks_GSN:
+            loss_S += self.learner.update(self.replay.sample(u_SN))
+        self.episode += 1
+        if self.episode % self.config.learner.target_every == 0:
+            self.learner.sync_target()
+        if self.episode in self.freeze_at:
+            self.learner.freeze(self.freeze_at[self.episode])
+        return returns_SA, eps, (loss_S / max(1, len(picks_GSN))).numpy()
+
+    def train(self, out_dir: str | Path | None = None, progress: bool = False) -> dict[str, Any]:
+        """Train for the episode budget; write the run directory if ``out_dir``; the summary."""
+        writer = RunWriter(Path(out_dir), self) if out_dir is not None else None
+        run = self.config.run
+        bar = _progress(self.episodes - self.episode, enabled=progress)
+        test_SA = self.test_episode()
+        while self.episode < self.episodes:
+            train_SA, eps, loss_S = self.train_episode()
+            last = self.episode == self.episodes
+            tested = self.episode % run.test_every == 0 or last
+            if tested:
+                test_SA = self.test_episode()
+                bar.set_postfix_str(
+                    " ".join(
+                        f"{a}={v:.2f}" for a, v in zip(self.agents, test_SA.mean(0), strict=True)
+                    )
+                )
+            bar.update(1)
+            if writer is not None:
+                writer.log(self.episode, train_SA, test_SA if tested else None, eps, loss_S)
+                if self.episode % run.checkpoint_every == 0 or last:
+                    writer.checkpoint()
+        bar.close()
+        summary = self.summary(test_SA)
+        if writer is not None:
+            writer.finish(summary)
+        return summary
+
+    def summary(self, test_SA: np.ndarray) -> dict[str, Any]:
+        """``summary.json``'s content from the final greedy test returns ``(S, A)``."""
+        final = {}
+        for i, agent in enumerate(self.agents):
+            per_seed = [round(float(v), 6) for v in test_SA[:, i]]
+            mean, half = mean_ci95(per_seed)
+            final[agent] = {"mean": round(mean, 6), "ci95": round(half, 6), "per_seed": per_seed}
+        env = self.config.env
+        return {
+            "env": env.name,
+            "n_agents": len(self.agents),
+            "scenario": env.scenario,
+            "graph": self.graph.name,
+            "weights": dict(zip(self.agents, self.graph.weights().tolist(), strict=True)),
+            "mixer": self.config.mixer.name,
+            "aggregator": self.config.reward.aggregator,
+            "seeds": self.seeds,
+            "episodes": self.episode,
+            "final": final,
+        }
+
+    def checkpoint_state(self) -> dict[str, Any]:
+        return {"episode": self.episode, "seeds": self.seeds, "learner": self.learner.state_dict()}
+
+    @classmethod
+    def from_run(cls, run_dir: str | Path) -> Trainer:
+        """The trainer of a run directory, with the networks of its checkpoint."""
+        run_dir = Path(run_dir)
+        try:
+            config = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
+            graph = RelationalGraph.from_dict(json.loads((run_dir / "graph.json").read_text()))
+            state = torch.load(run_dir / "checkpoint.pt", weights_only=True)
+        except OSError as exc:
+            raise ValueError(
+                f"{str(run_dir)!r} is not a complete run directory: {exc.strerror}"
+            ) from None
+        trainer = cls(config, graph=graph)
+        trainer.learner.load_state_dict(state["learner"])
+        trainer.episode = state["episode"]
+        return trainer
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, unit="ep", dynamic_ncols=True)
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write via a temporary file and ``os.replace``: readers never see a partial file."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+class RunWriter:
+    """The run directory: config, graph, per-seed metrics CSVs, checkpoint, summary."""
+
+    def __init__(self, out_dir: Path, trainer: Trainer) -> None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.dir, self.trainer = out_dir, trainer
+        write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
+        write_atomic(
+            out_dir / "graph.json", _json(trainer.graph.to_dict() | {"name": trainer.graph.name})
+        )
+        agents = trainer.agents
+        header = ["episode", *(f"train_{a}" for a in agents), *(f"test_{a}" for a in agents)]
+        self._files = [
+            open(out_dir / f"metrics_seed{s}.csv", "w", newline="")  # noqa: SIM115 -- closed in finish()
+            for s in trainer.seeds
+        ]
+        self._csv = [csv.writer(f) for f in self._files]
+        for w in self._csv:
+            w.writerow([*header, "epsilon", "loss"])
+        self._tb = None
+        if trainer.config.run.tensorboard and importlib.util.find_spec("tensorboard") is not None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(out_dir / "tensorboard"))
+
+    def log(
+        self,
+        episode: int,
+        train_SA: np.ndarray,
+        test_SA: np.ndarray | None,
+        eps: float,
+        loss_S: np.ndarray,
+    ) -> None:
+        """One metrics row per seed (test columns empty between test episodes)."""
+        blank = [""] * train_SA.shape[1]
+        for s, w in enumerate(self._csv):
+            test = blank if test_SA is None else [f"{v:.6g}" for v in test_SA[s]]
+            w.writerow(
+                [
+                    episode,
+                    *(f"{v:.6g}" for v in train_SA[s]),
+                    *test,
+                    f"{eps:.6g}",
+                    f"{loss_S[s]:.6g}",
+                ]
+            )
+        if self._tb is not None:
+            for i, agent in enumerate(self.trainer.agents):
+                self._tb.add_scalar(f"train/{agent}", float(train_SA[:, i].mean()), episode)
+                if test_SA is not None:
+                    self._tb.add_scalar(f"test/{agent}", float(test_SA[:, i].mean()), episode)
+            self._tb.add_scalar("train/loss", float(loss_S.mean()), episode)
+
+    def checkpoint(self) -> None:
+        """Save the networks and optimiser state atomically (``checkpoint.pt``)."""
+        for f in self._files:
+            f.flush()
+        tmp = self.dir / ".checkpoint.pt.tmp"
+        torch.save(self.trainer.checkpoint_state(), tmp)
+        os.replace(tmp, self.dir / "checkpoint.pt")
+
+    def finish(self, summary: dict[str, Any]) -> None:
+        for f in self._files:
+            f.close()
+        if self._tb is not None:
+            self._tb.close()
+        write_atomic(self.dir / "summary.json", _json(summary))
+
+
+def _json(data: Any) -> bytes:
+    return (json.dumps(data, indent=2) + "\n").encode()
