@@ -21,7 +21,9 @@ from relnet_envs.rendering import Scene, render_ansi, render_rgb
 RENDER_MODES = ("human", "ansi", "rgb_array")
 
 
-def resolve_max_steps(max_steps: int | None, max_cycles: int | None, default: int) -> int:
+def resolve_max_steps(
+    max_steps: int | None, max_cycles: int | None, default: int | None
+) -> int | None:
     """PettingZoo calls the time limit ``max_cycles``; accept it as an alias of ``max_steps``."""
     if max_steps is not None and max_cycles is not None and max_steps != max_cycles:
         raise ValueError(
@@ -72,6 +74,14 @@ class GridParallelEnv(ParallelEnv):
         return obs, {a: self._info(a) for a in self.agents}
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """One joint step of the live agents.
+
+        After the episode has ended, ``step({})`` is a no-op that returns empty
+        dicts (as PettingZoo's own ``aec_to_parallel`` does): SuperSuit's
+        ``black_death_v3`` (3.11) only notices the end of an episode that way.
+        """
+        if self._started and not self.agents and actions == {}:
+            return {}, {}, {}, {}, {}
         action_list = self._check_actions(actions)
         rewards, terminated = self._step_world(action_list)
         truncate = self._t >= self._max_steps

@@ -33,8 +33,10 @@ class StepResult:
     """What one batched step returns besides the new state.
 
     ``reward_BA`` is zero for agents that had already finished before the step;
-    ``terminated_BA`` marks agents whose episode ended for good (goal reached,
-    or all resources consumed); ``truncated_BA`` marks the time limit.
+    ``terminated_BA`` marks agents whose episode ended for good *in this step*
+    (goal reached, or all resources consumed); ``truncated_BA`` marks agents
+    reaching the time limit in this step. Stepping a copy past its end is
+    harmless (finished agents are absorbing), but a trainer resets it.
     """
 
     reward_BA: np.ndarray

@@ -69,8 +69,8 @@ class ResourceGridCore:
         self.budget_A = np.array([b or 0 for b in config.battery], dtype=np.int64)
         self.vertical_A = np.array(config.vertical_only)
         self.start_cells_A = np.array([r * cols + c for r, c in config.starts], dtype=np.int64)
-        self._row_obs = np.repeat(np.arange(rows) / max(rows - 1, 1), cols).astype(np.float32)
-        self._col_obs = np.tile(np.arange(cols) / max(cols - 1, 1), rows).astype(np.float32)
+        self.row_obs = np.repeat(np.arange(rows) / max(rows - 1, 1), cols).astype(np.float32)
+        self.col_obs = np.tile(np.arange(cols) / max(cols - 1, 1), rows).astype(np.float32)
         self._budget_scale_A = np.where(self.limited_A, np.maximum(self.budget_A, 1), 1)
         radix = [n_cells] * self.n_agents + list(self.budget_A + 1)
         radix += [2] * (self.n_agents + self.n_resources)
@@ -89,7 +89,8 @@ class ResourceGridCore:
 
     def action_mask(self, state: GridState) -> np.ndarray:
         batch, n = state.cell_BA.shape
-        can_move_BA = ~self.limited_A | (state.battery_BA > 0)
+        # Once every resource is gone the episode is over: the world is absorbing.
+        can_move_BA = (~self.limited_A | (state.battery_BA > 0)) & ~state.done_BA
         mask = np.repeat(can_move_BA[:, :, None], N_ACTIONS, axis=2)
         mask[:, :, LEFT] &= ~self.vertical_A
         mask[:, :, RIGHT] &= ~self.vertical_A
@@ -138,8 +139,9 @@ class ResourceGridCore:
         reward = np.where(eats_BA, CONSUME_REWARD, penalty_BA)
         t = state.t_B + 1
         all_gone_B = gone.all(axis=1)
-        terminated = np.repeat(all_gone_B[:, None], n, axis=1)
-        truncated = np.repeat(((t >= self.max_steps) & ~all_gone_B)[:, None], n, axis=1)
+        ends_now_B = all_gone_B & ~state.gone_BR.all(axis=1)
+        terminated = np.repeat(ends_now_B[:, None], n, axis=1)
+        truncated = np.repeat(((t == self.max_steps) & ~all_gone_B)[:, None], n, axis=1)
         new = GridState(cell, battery, state.consumed_BA | eats_BA, gone, t)
         return new, StepResult(reward, terminated, truncated)
 
@@ -156,8 +158,8 @@ class ResourceGridCore:
         battery_share = np.where(self.limited_A, state.battery_BA / self._budget_scale_A, 1.0)
         per_agent = np.stack(
             [
-                self._row_obs[state.cell_BA],
-                self._col_obs[state.cell_BA],
+                self.row_obs[state.cell_BA],
+                self.col_obs[state.cell_BA],
                 battery_share,
                 state.consumed_BA,
             ],

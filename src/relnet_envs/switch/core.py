@@ -135,7 +135,7 @@ class SwitchCore:
             reached_BA[:, i] = reached
             done[:, i] |= reached
         t = state.t_B + 1
-        truncated = (t >= self.max_steps)[:, None] & ~done
+        truncated = (t == self.max_steps)[:, None] & ~done
         return SwitchState(cell, done, t), StepResult(reward, reached_BA, truncated)
 
     def observe(self, state: SwitchState) -> np.ndarray:
