@@ -18,7 +18,9 @@ from pettingzoo.test import (
 from relnet_envs import resource_grid_v0, switch_v0
 from tests.conftest import GRID_VARIANTS, SWITCH_VARIANTS, variant_id
 
-CASES = [(switch_v0, kw) for kw in SWITCH_VARIANTS] + [(resource_grid_v0, kw) for kw in GRID_VARIANTS]
+CASES = [(switch_v0, kw) for kw in SWITCH_VARIANTS] + [
+    (resource_grid_v0, kw) for kw in GRID_VARIANTS
+]
 IDS = [f"{mod.__name__.rsplit('.', 1)[1]}-{variant_id(kw)}" for mod, kw in CASES]
 
 # Every warning is an error, except two heuristics that flag legitimate values: the naming
@@ -84,6 +86,6 @@ def test_supersuit_vector_pipeline() -> None:
         assert obs.shape[0] == 4 * n_agents
         rng = np.random.default_rng(0)
         for _ in range(120):  # long enough to pass several episode ends and resets
-            obs, rew, term, trunc, _ = vec.step(rng.integers(0, 5, size=4 * n_agents))
+            obs, rew, _term, _trunc, _ = vec.step(rng.integers(0, 5, size=4 * n_agents))
             assert obs.shape[0] == rew.shape[0] == 4 * n_agents
         vec.close()

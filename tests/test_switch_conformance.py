@@ -43,5 +43,6 @@ def test_reproduces_ma_gym_episode(case: dict) -> None:
         for agent in agents:
             if agent not in live:  # finished earlier: ma-gym reports done and reward 0
                 i = agents.index(agent)
-                assert step["dones"][i] and step["rewards"][i] == 0
+                assert step["dones"][i]
+                assert step["rewards"][i] == 0
     assert env.agents == [], "every recorded episode ends with all agents done"

@@ -8,7 +8,9 @@ import pytest
 from relnet_envs import make_core, resource_grid_v0, switch_v0
 from tests.conftest import GRID_VARIANTS, SWITCH_VARIANTS, variant_id
 
-CASES = [(switch_v0, kw) for kw in SWITCH_VARIANTS] + [(resource_grid_v0, kw) for kw in GRID_VARIANTS]
+CASES = [(switch_v0, kw) for kw in SWITCH_VARIANTS] + [
+    (resource_grid_v0, kw) for kw in GRID_VARIANTS
+]
 IDS = [f"{mod.__name__.rsplit('.', 1)[1]}-{variant_id(kw)}" for mod, kw in CASES]
 BATCH = 16
 EPISODES = 3
@@ -30,7 +32,9 @@ def test_core_matches_parallel_env(mod, kwargs) -> None:
             env.reset(seed=0)
         state = core.reset(BATCH)
         for _ in range(core.max_steps):
-            np.testing.assert_array_equal(core.encode(state), [core.encode(e.core_state())[0] for e in envs])
+            np.testing.assert_array_equal(
+                core.encode(state), [core.encode(e.core_state())[0] for e in envs]
+            )
             obs_BAO = core.observe(state)
             mask_BAK = core.action_mask(state)
             actions_BA = _random_actions(rng, BATCH, core.n_agents)
@@ -43,7 +47,9 @@ def test_core_matches_parallel_env(mod, kwargs) -> None:
                     i = env.possible_agents.index(agent)
                     np.testing.assert_array_equal(env._observe(i), obs_BAO[b, i])
                     if "action_mask" in env._info(agent):
-                        np.testing.assert_array_equal(env._info(agent)["action_mask"], mask_BAK[b, i])
+                        np.testing.assert_array_equal(
+                            env._info(agent)["action_mask"], mask_BAK[b, i]
+                        )
                 live = list(env.agents)
                 acts = {a: int(actions_BA[b, env.possible_agents.index(a)]) for a in live}
                 _, rew, term, trunc, _ = env.step(acts)

@@ -36,99 +36,149 @@ class Solution:
     """Reachable (time-free) states enumerated."""
 
 
+@dataclass(frozen=True)
+class JointModel:
+    """Every reachable time-free state of a world and its distinct transitions.
+
+    Joint actions that lead from a state to the same successor are merged: both
+    worlds' rewards depend only on (state, successor), so nothing is lost, and
+    Switch with 4 agents shrinks from 625 joint actions per state to a few dozen
+    transitions. Build once with ``enumerate_states``; ``solve`` it for any
+    weights and gamma.
+    """
+
+    core: VectorCore
+    n_states: int
+    start: int
+    seg_start_S: np.ndarray
+    """Transitions of state s are ``seg_start_S[s]`` up to ``seg_start_S[s + 1]``."""
+    next_T: np.ndarray
+    """Successor state index of each transition (0 where the episode ends)."""
+    live_T: np.ndarray
+    """The episode goes on after this transition."""
+    reward_TA: np.ndarray
+
+
 def _joint_actions(n_agents: int, n_actions: int) -> np.ndarray:
     return np.array(list(itertools.product(range(n_actions), repeat=n_agents)), dtype=np.int64)
 
 
-def _expand(core: VectorCore, keys: np.ndarray, joint_JA: np.ndarray):
-    """Step every state in ``keys`` under every joint action (row-major: state, action)."""
-    n_joint = len(joint_JA)
-    next_keys, rewards, ends = [], [], []
+def _distinct_transitions(core: VectorCore, keys: np.ndarray, joint_JA: np.ndarray):
+    """Step every state in ``keys`` under every joint action; keep distinct successors.
+
+    Returns, per kept transition: the index of its state within ``keys``, the
+    successor key, whether the episode goes on, and the rewards.
+    """
+    n_joint, n = len(joint_JA), core.n_agents
+    out = []
     per_chunk = max(1, _CHUNK // n_joint)
     for lo in range(0, len(keys), per_chunk):
         chunk = keys[lo : lo + per_chunk]
-        state = core.decode(np.repeat(chunk, n_joint))
-        actions = np.tile(joint_JA, (len(chunk), 1))
-        nxt, result = core.step(state, actions)
-        next_keys.append(core.encode(nxt))
-        rewards.append(result.reward_BA)
-        ends.append(nxt.done_BA.all(axis=1))
-    return np.concatenate(next_keys), np.concatenate(rewards), np.concatenate(ends)
+        nxt, result = core.step(
+            core.decode(np.repeat(chunk, n_joint)), np.tile(joint_JA, (len(chunk), 1))
+        )
+        live_FJ = ~nxt.done_BA.all(axis=1).reshape(-1, n_joint)
+        code_FJ = core.encode(nxt).reshape(-1, n_joint) * 2 + live_FJ
+        reward_FJA = result.reward_BA.reshape(-1, n_joint, n)
+        order = np.argsort(code_FJ, axis=1, kind="stable")
+        code_FJ = np.take_along_axis(code_FJ, order, axis=1)
+        reward_FJA = np.take_along_axis(reward_FJA, order[:, :, None], axis=1)
+        first_FJ = np.ones(code_FJ.shape, dtype=bool)
+        first_FJ[:, 1:] = code_FJ[:, 1:] != code_FJ[:, :-1]
+        same = ~first_FJ[:, 1:]
+        if not (reward_FJA[:, 1:][same] == reward_FJA[:, :-1][same]).all():
+            raise AssertionError("rewards must depend only on (state, successor) for the solver")
+        rows, cols = np.nonzero(first_FJ)
+        out.append(
+            (
+                rows + lo,
+                code_FJ[rows, cols] // 2,
+                code_FJ[rows, cols] % 2 == 1,
+                reward_FJA[rows, cols],
+            )
+        )
+    return tuple(np.concatenate(parts) for parts in zip(*out, strict=False))
 
 
-def solve(core: VectorCore, weights: Sequence[float], gamma: float = 0.99) -> Solution:
-    """Solve the joint MDP of ``core`` under team reward ``sum_j weights[j] * r_j``."""
-    n = core.n_agents
-    c_A = np.asarray(weights, dtype=np.float64)
-    if c_A.shape != (n,):
-        raise ValueError(f"need one weight per agent ({n}), got {len(c_A)}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must be in [0, 1], got {gamma}")
-    joint_JA = _joint_actions(n, core.n_actions)
-    n_joint = len(joint_JA)
-
-    # 1. Enumerate the reachable states level by level.
+def enumerate_states(core: VectorCore) -> JointModel:
+    """Breadth-first enumeration of the states reachable from the start."""
+    joint_JA = _joint_actions(core.n_agents, core.n_actions)
     start_key = core.encode(core.reset(1))
     known = start_key.copy()
     frontier = start_key
-    blocks: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    blocks, level_keys, offset = [], [], 0
     while len(frontier):
-        nxt, rew, end = _expand(core, frontier, joint_JA)
-        blocks.append((frontier, nxt, rew @ c_A, end))
-        fresh = np.unique(nxt[~end])
+        state, nxt, live, rew = _distinct_transitions(core, frontier, joint_JA)
+        blocks.append((state + offset, nxt, live, rew))
+        level_keys.append(frontier)
+        offset += len(frontier)
+        fresh = np.unique(nxt[live])
         fresh = fresh[~np.isin(fresh, known, assume_unique=True)]
         known = np.union1d(known, fresh)
         frontier = fresh
-    keys = np.concatenate([b[0] for b in blocks])
-    order = np.argsort(keys)
-    keys = keys[order]
-    n_states = len(keys)
-    team_SJ = np.concatenate([b[2] for b in blocks]).reshape(-1, n_joint)[order]
-    end_SJ = np.concatenate([b[3] for b in blocks]).reshape(-1, n_joint)[order]
-    next_keys_SJ = np.concatenate([b[1] for b in blocks]).reshape(-1, n_joint)[order]
-    del blocks
-    # Episode-ending successors need no index (their value is 0); point them at 0.
-    next_SJ = np.where(end_SJ, 0, np.searchsorted(keys, next_keys_SJ).clip(max=n_states - 1))
-    del next_keys_SJ
-    live_SJ = ~end_SJ
+    keys_S = np.concatenate(level_keys)  # index order: breadth-first
+    by_key = np.argsort(keys_S)
+    state_T, next_key_T, live_T, reward_TA = (np.concatenate(p) for p in zip(*blocks, strict=False))
+    pos = np.searchsorted(keys_S, next_key_T, sorter=by_key).clip(max=len(keys_S) - 1)
+    next_T = np.where(live_T, by_key[pos], 0)
+    return JointModel(
+        core=core,
+        n_states=len(keys_S),
+        start=0,
+        seg_start_S=np.searchsorted(state_T, np.arange(len(keys_S) + 1)),
+        next_T=next_T,
+        live_T=live_T,
+        reward_TA=reward_TA,
+    )
 
-    # 2. Backward induction over the horizon: V[t] is the value with t steps taken.
+
+def solve(
+    world: VectorCore | JointModel, weights: Sequence[float], gamma: float = 0.99
+) -> Solution:
+    """Solve the joint MDP of ``world`` under team reward ``sum_j weights[j] * r_j``."""
+    model = world if isinstance(world, JointModel) else enumerate_states(world)
+    core = model.core
+    n = core.n_agents
+    c_A = np.asarray(weights, dtype=np.float64)
+    if c_A.shape != (n,):
+        raise ValueError(f"need one weight per agent ({n}), got {c_A.size}")
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+    team_T = model.reward_TA @ c_A
+    next_T, seg_S = model.next_T, model.seg_start_S[:-1]
+    discount_T = gamma * model.live_T
+
+    # Backward induction over the horizon: values[t] is the value with t steps taken.
     horizon = core.max_steps
-    values = np.zeros((horizon + 1, n_states))
+    values = np.zeros((horizon + 1, model.n_states))
+    q_T = np.empty(team_T.shape)
     for t in range(horizon - 1, -1, -1):
-        q_SJ = team_SJ + gamma * values[t + 1][next_SJ] * live_SJ
-        values[t] = q_SJ.max(axis=1)
+        np.take(values[t + 1], next_T, out=q_T)
+        q_T *= discount_T
+        q_T += team_T
+        values[t] = np.maximum.reduceat(q_T, seg_S)
 
-    # 3. Follow every optimal joint action forward, keeping distinct return vectors.
-    scale = max(1.0, float(np.abs(values).max()))
-    tol = 1e-9 * scale
-    start = int(np.searchsorted(keys, start_key[0]))
-    layer = {(start, (0.0,) * n)}
+    # Follow every optimal transition forward, keeping distinct return vectors.
+    tol = 1e-9 * max(1.0, float(np.abs(values).max()))
+    layer = {(model.start, (0.0,) * n)}
     outcomes: set[tuple[float, ...]] = set()
     for t in range(horizon):
-        grouped: dict[int, list[tuple[float, ...]]] = {}
-        for s, ret in layer:
-            grouped.setdefault(s, []).append(ret)
         nxt_layer = set()
-        for s, rets in grouped.items():
-            q_J = team_SJ[s] + gamma * values[t + 1][next_SJ[s]] * live_SJ[s]
-            best = np.nonzero(q_J >= q_J.max() - tol)[0]
-            state = core.decode(np.repeat(keys[s], len(best)))
-            after, result = core.step(state, joint_JA[best])
-            after_keys = core.encode(after)
-            ends = after.done_BA.all(axis=1) | (t + 1 >= horizon)
-            for b in range(len(best)):
-                rew = result.reward_BA[b]
-                for ret in rets:
-                    new_ret = tuple(round(x + float(r), _DECIMALS) for x, r in zip(ret, rew))
-                    if ends[b]:
-                        outcomes.add(new_ret)
-                    else:
-                        nxt_layer.add((int(np.searchsorted(keys, after_keys[b])), new_ret))
+        for s, ret in layer:
+            lo, hi = model.seg_start_S[s], model.seg_start_S[s + 1]
+            q = team_T[lo:hi] + discount_T[lo:hi] * values[t + 1][next_T[lo:hi]]
+            for k in lo + np.nonzero(q >= values[t][s] - tol)[0]:
+                new_ret = tuple(
+                    round(x + float(r), _DECIMALS)
+                    for x, r in zip(ret, model.reward_TA[k], strict=False)
+                )
+                if model.live_T[k] and t + 1 < horizon:
+                    nxt_layer.add((int(next_T[k]), new_ret))
+                else:
+                    outcomes.add(new_ret)
         layer = nxt_layer
-    agents = core.agents
     return Solution(
-        team_value=float(values[0][start]),
-        outcomes=[dict(zip(agents, o)) for o in sorted(outcomes, reverse=True)],
-        n_states=n_states,
+        team_value=float(values[0][model.start]),
+        outcomes=[dict(zip(core.agents, o, strict=False)) for o in sorted(outcomes, reverse=True)],
+        n_states=model.n_states,
     )

@@ -88,7 +88,7 @@ class ResourceGridCore:
         )
 
     def action_mask(self, state: GridState) -> np.ndarray:
-        batch, n = state.cell_BA.shape
+        _batch, _n = state.cell_BA.shape
         # Once every resource is gone the episode is over: the world is absorbing.
         can_move_BA = (~self.limited_A | (state.battery_BA > 0)) & ~state.done_BA
         mask = np.repeat(can_move_BA[:, :, None], N_ACTIONS, axis=2)

@@ -179,7 +179,7 @@ class ResourceGridEnv(GridParallelEnv):
         cfg = self.config
         markers = [
             Marker(res.cell, res.owner or "shared", res.owner[0] if res.owner else "*", gone)
-            for res, gone in zip(cfg.resources, self._gone)
+            for res, gone in zip(cfg.resources, self._gone, strict=False)
         ]
         agents = []
         for j, name in enumerate(cfg.agents):
@@ -198,5 +198,9 @@ class ResourceGridEnv(GridParallelEnv):
             for j, name in enumerate(cfg.agents)
             if cfg.battery[j] is not None
         ]
-        notes += [f"{name} vertical only" for name, v in zip(cfg.agents, cfg.vertical_only) if v]
+        notes += [
+            f"{name} vertical only"
+            for name, v in zip(cfg.agents, cfg.vertical_only, strict=False)
+            if v
+        ]
         return Scene(cfg.rows, cfg.cols, set(cfg.walls), markers, agents, caption=", ".join(notes))

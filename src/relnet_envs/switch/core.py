@@ -40,7 +40,11 @@ def _next_cell_table() -> np.ndarray:
 NEXT = _next_cell_table()
 # ma-gym's observation of a position: [round(row / 2, 2), round(col / 6, 2)].
 CELL_OBS = np.array(
-    [[round(r / (ROWS - 1), 2), round(c / (COLS - 1), 2)] for r in range(ROWS) for c in range(COLS)],
+    [
+        [round(r / (ROWS - 1), 2), round(c / (COLS - 1), 2)]
+        for r in range(ROWS)
+        for c in range(COLS)
+    ],
     dtype=np.float32,
 )
 START_CELLS = np.array([cell_of(s) for s in STARTS], dtype=np.int64)

@@ -59,9 +59,7 @@ class SwitchEnv(GridParallelEnv):
             clock=clock,
         )
         self.core = SwitchCore(self.config)
-        super().__init__(
-            self.config.agents, self.config.obs_dim, self.core.state_dim, render_mode
-        )
+        super().__init__(self.config.agents, self.config.obs_dim, self.core.state_dim, render_mode)
         self._max_steps = self.config.max_steps
         self._n = n_agents
         self._cells: list[int] = []
@@ -124,6 +122,8 @@ class SwitchEnv(GridParallelEnv):
             goal = divmod(_GOALS[i], COLS)
             markers.append(Marker(goal, name, name[0]))
             agents.append(
-                AgentMark(divmod(self._cells[i], COLS), name, name[0].upper(), finished=self._done[i])
+                AgentMark(
+                    divmod(self._cells[i], COLS), name, name[0].upper(), finished=self._done[i]
+                )
             )
         return Scene(ROWS, COLS, set(WALLS), markers, agents, caption=f"t={self._t}")
