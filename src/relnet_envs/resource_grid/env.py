@@ -21,6 +21,18 @@ from relnet_envs.resource_grid.scenarios import SCENARIOS
 DEFAULT_SCENARIO = "rc"
 
 
+def _mask(empty: bool, vertical: bool) -> np.ndarray:
+    allowed = [not empty and not (vertical and a in (LEFT, RIGHT)) for a in range(N_ACTIONS)]
+    allowed[NOOP] = True
+    mask = np.array(allowed, dtype=np.int8)
+    mask.flags.writeable = False
+    return mask
+
+
+# Every action mask is one of four (battery empty or not, vertical-only or not): built once.
+_MASKS = {(e, v): _mask(e, v) for e in (False, True) for v in (False, True)}
+
+
 def make_config(
     scenario: str | None = None,
     layout: Sequence[str] | None = None,
@@ -159,8 +171,8 @@ class ResourceGridEnv(GridParallelEnv):
 
     def _info(self, agent: str) -> dict:
         i = self._index[agent]
-        mask = np.array([self._allowed(i, a) for a in range(N_ACTIONS)], dtype=np.int8)
-        return {"action_mask": mask}
+        empty = self._limited[i] and self._battery[i] <= 0
+        return {"action_mask": _MASKS[empty, self._vertical[i]]}
 
     def core_state(self) -> GridState:
         """The current state as a batch of one, in the vectorised core's terms."""
