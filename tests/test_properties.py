@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from relnet_envs import resource_grid_v0, switch_v0
-from relnet_envs.core import LEFT, NOOP, RIGHT
+from relnet_envs.invariants import check_step, stress
 from relnet_envs.resource_grid.layout import AGENT_CHARS
 
 
@@ -41,33 +42,16 @@ def worlds(draw):
 @given(world=worlds(), seed=st.integers(0, 2**16))
 def test_resource_grid_invariants(world, seed) -> None:
     env = resource_grid_v0.parallel_env(**world)
-    cfg = env.config
     rng = np.random.default_rng(seed)
-    _, infos = env.reset(seed=seed)
-    low, high = env.core.reward_bounds()
-    consumed_before = [False] * len(cfg.agents)
+    env.reset(seed=seed)
+    consumed_before = [False] * len(env.possible_agents)
     while env.agents:
-        actions = {a: int(rng.integers(0, 5)) for a in env.agents}
-        _, rew, term, _trunc, infos = env.step(actions)
-        cells = [divmod(c, cfg.cols) for c in env._cells]
-        assert len(set(cells)) == len(cells), "agents overlap"
-        assert not set(cells) & cfg.walls, "an agent stands in a wall"
-        assert all(0 <= r < cfg.rows and 0 <= c < cfg.cols for r, c in cells)
-        assert all(b >= 0 for b in env._battery), "battery below zero"
-        assert all(low <= r <= high for r in rew.values())
-        assert sum(env._consumed) == sum(env._gone), "one resource per consumer"
-        assert all(c or not b for b, c in zip(consumed_before, env._consumed, strict=False)), (
+        _, rew, term, _, infos = env.step({a: int(rng.integers(0, 5)) for a in env.agents})
+        check_step(env, rew, term, infos)
+        assert all(c or not b for b, c in zip(consumed_before, env._consumed, strict=True)), (
             "un-consumed"
         )
         consumed_before = list(env._consumed)
-        assert all(term.values()) == all(env._gone)
-        for i, agent in enumerate(cfg.agents):
-            mask = infos[agent]["action_mask"]
-            empty = cfg.battery[i] is not None and env._battery[i] == 0
-            assert mask[NOOP] == 1
-            assert mask.sum() == (1 if empty else 3 if cfg.vertical_only[i] else 5)
-            if cfg.vertical_only[i]:
-                assert mask[LEFT] == mask[RIGHT] == 0
 
 
 @settings(max_examples=40, deadline=None)
@@ -78,12 +62,24 @@ def test_switch_invariants(n, seed) -> None:
     env.reset(seed=seed)
     total = dict.fromkeys(env.possible_agents, 0.0)
     while env.agents:
-        _, rew, term, _, _ = env.step({a: int(rng.integers(0, 5)) for a in env.agents})
-        assert len(set(env._cells)) == n
-        assert all(
-            divmod(c, 7) not in {(0, 2), (0, 3), (0, 4), (2, 2), (2, 3), (2, 4)} for c in env._cells
-        )
+        _, rew, term, _, infos = env.step({a: int(rng.integers(0, 5)) for a in env.agents})
+        check_step(env, rew, term, infos)
         for agent, r in rew.items():
-            assert r == (5.0 if term[agent] else -0.1)
             total[agent] += r
     assert all(-5.0 - 1e-9 <= v <= 5.0 for v in total.values())
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_stress_every_scenario(seed) -> None:
+    """A small version of benchmarks/env_robustness.py."""
+    assert stress(seed, steps_per_env=300) > 0
+
+
+def test_invariant_check_catches_a_broken_world() -> None:
+    env = resource_grid_v0.parallel_env(layout=["RB*"])
+    env.reset()
+    _, rew, term, _, infos = env.step({"red": 4, "blue": 4})
+    env._cells[1] = env._cells[0]  # put blue on top of red
+    with pytest.raises(AssertionError, match="agents overlap"):
+        check_step(env, rew, term, infos)
