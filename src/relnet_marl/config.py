@@ -35,6 +35,10 @@ class EnvConfig:
     """Switch: number of agents (2-4; red, blue, green, yellow in that order)."""
     scenario: str | None = None
     """ResourceGrid: the scenario (e.g. ``rc``, ``rc_rm``, ``drc_rm``, ``rc_bc``)."""
+    full_observable: bool = False
+    """Switch: every agent observes all agents' positions (ma-gym's v1) instead of its own."""
+    clock: bool = False
+    """Switch: append ``t / max_steps`` to each observation (ma-gym's v2)."""
 
 
 @dataclass
@@ -106,6 +110,9 @@ class RunConfig:
     """Write the checkpoint every this many episodes (and at the end)."""
     freeze: tuple[str, ...] = ()
     """``agent@episode`` entries: stop updating that agent's network after that episode."""
+    threads: int = 1
+    """torch CPU threads. One is fastest here: the matrices are small, and more threads
+    add synchronisation (measured 7x slower with two on a 2-core machine)."""
     tensorboard: bool = True
     """Also log to TensorBoard in the run directory when ``tensorboard`` is installed."""
 

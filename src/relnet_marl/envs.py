@@ -1,10 +1,24 @@
-"""The trainer's way to the worlds: a vectorised core from an ``EnvConfig``."""
+"""The trainer's way to the worlds: the vectorised core (and the env) of an ``EnvConfig``."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+from relnet_envs import make_core as make_env_core
 from relnet_envs.core import VectorCore
-from relnet_envs.switch import SwitchConfig, SwitchCore
+from relnet_envs.registration import ENV_CLASSES
 from relnet_marl.config import EnvConfig
+
+# Which EnvConfig fields each world takes (the same keywords as its parallel_env).
+_OPTIONS: dict[str, Callable[[EnvConfig], dict[str, Any]]] = {
+    "switch": lambda c: {
+        "n_agents": c.n_agents,
+        "full_observable": c.full_observable,
+        "clock": c.clock,
+    },
+    "resource_grid": lambda c: {"scenario": c.scenario or "rc", "clock": c.clock},
+}
 
 # Training budgets (episodes per seed) used when the run does not name one: enough for
 # the trainer's defaults to converge on Switch; the paper's budgets for the grid.
@@ -12,15 +26,25 @@ SWITCH_EPISODES = {2: 1500, 3: 4000, 4: 10000}
 GRID_EPISODES = {"rc": 2000, "rc_rm": 25000, "drc_rm": 40000, "rc_bc": 10000}
 
 
+def env_options(config: EnvConfig) -> dict[str, Any]:
+    """The keyword arguments of the configured world's ``parallel_env`` and core."""
+    if config.name not in _OPTIONS:
+        raise ValueError(f"unknown env {config.name!r} (known: {', '.join(_OPTIONS)})")
+    return _OPTIONS[config.name](config)
+
+
 def make_core(config: EnvConfig) -> VectorCore:
     """The batched core of the configured world; ``ValueError`` for a bad configuration."""
-    if config.name == "switch":
-        return SwitchCore(SwitchConfig(n_agents=config.n_agents))
-    raise ValueError(f"unknown env {config.name!r} (known: switch)")
+    return make_env_core(config.name, **env_options(config))
+
+
+def make_env(config: EnvConfig, render_mode: str | None = None) -> Any:
+    """The configured world as a PettingZoo ParallelEnv (used for rendering)."""
+    return ENV_CLASSES[config.name](**env_options(config), render_mode=render_mode)
 
 
 def default_episodes(config: EnvConfig) -> int:
     """The episode budget of a run that does not set ``run.episodes``."""
     if config.name == "switch":
         return SWITCH_EPISODES[config.n_agents]
-    return GRID_EPISODES.get(config.scenario or "", 10000)
+    return GRID_EPISODES.get(config.scenario or "rc", 10000)

@@ -42,15 +42,22 @@ class StackedLinear(nn.Module):
         self.bias = nn.Parameter(stacked_uniform((groups, 1, fan_out), bound, generators))
 
     def forward(self, x_SGNI: torch.Tensor) -> torch.Tensor:
-        S, G, N, n_in = x_SGNI.shape
-        n_out = self.weight.shape[-1]
-        assert self.weight.shape == (S, G, n_in, n_out), (tuple(self.weight.shape), x_SGNI.shape)
-        y = torch.baddbmm(
-            self.bias.view(S * G, 1, n_out),
-            x_SGNI.reshape(S * G, N, n_in),
-            self.weight.view(S * G, n_in, n_out),
-        )
-        return y.view(S, G, N, n_out)
+        return stacked_linear(x_SGNI, self.weight, self.bias)
+
+
+def stacked_linear(
+    x_SGNI: torch.Tensor, w_SGIO: torch.Tensor, b_SG1O: torch.Tensor
+) -> torch.Tensor:
+    """``x @ w + b`` for every (seed, group) stack: one ``baddbmm``."""
+    S, G, N, n_in = x_SGNI.shape
+    n_out = w_SGIO.shape[-1]
+    assert w_SGIO.shape == (S, G, n_in, n_out), (tuple(w_SGIO.shape), tuple(x_SGNI.shape))
+    y = torch.baddbmm(
+        b_SG1O.view(S * G, 1, n_out),
+        x_SGNI.reshape(S * G, N, n_in),
+        w_SGIO.view(S * G, n_in, n_out),
+    )
+    return y.view(S, G, N, n_out)
 
 
 class AgentNetworks(nn.Module):
@@ -90,10 +97,11 @@ class AgentNetworks(nn.Module):
             x = torch.cat([obs_SABO, ids_SABA], dim=3).reshape(S, 1, A * B, n_obs + A)
         else:
             x = obs_SABO
-        for layer in self.layers[:-1]:
-            x = torch.relu(layer(x))
-        q = self.layers[-1](x)
-        return q.reshape(S, A, B, self.n_actions)
+        last = len(self.layers) - 1
+        for i, layer in enumerate(self.layers):  # module calls skipped: this is the hot path
+            x = stacked_linear(x, layer.weight, layer.bias)
+            x = x if i == last else torch.relu(x)
+        return x.reshape(S, A, B, self.n_actions)
 
     def agent_mask(self, agents: Sequence[int]) -> torch.Tensor:
         """A bool mask, broadcastable to every parameter, selecting the given agents' slices.

@@ -71,6 +71,7 @@ def validate(config: TrainConfig) -> None:
         ),
         (len(run.seeds) > 0, "run.seeds must name at least one seed"),
         (len(set(run.seeds)) == len(run.seeds), f"run.seeds has duplicates: {list(run.seeds)}"),
+        (run.threads > 0, f"run.threads must be positive, got {run.threads}"),
         (run.test_every > 0, f"run.test_every must be positive, got {run.test_every}"),
         (
             run.checkpoint_every > 0,
@@ -115,6 +116,13 @@ class _EpisodeBuffers:
             reward=torch.zeros(S, T + 1, A),
         )
 
+    def numpy_views(self) -> tuple[np.ndarray, ...]:
+        """The buffers as numpy arrays sharing their memory (for the rollout loop)."""
+        return tuple(
+            t.numpy()
+            for t in (self.obs, self.mask, self.alive, self.state, self.action, self.reward)
+        )
+
     def transitions(self) -> dict[str, torch.Tensor]:
         """Replay fields ``(S, T, ...)``; step t's transition is index t -> t + 1."""
         return {
@@ -136,6 +144,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, graph: RelationalGraph | None = None) -> None:
         validate(config)
         torch.use_deterministic_algorithms(True)
+        torch.set_num_threads(config.run.threads)
         self.config = config
         self.core = make_core(config.env)
         self.agents: tuple[str, ...] = tuple(self.core.agents)
@@ -169,7 +178,7 @@ class Trainer:
                 "reward": ((A,), torch.float32),
             },
         )
-        self._explore_gens = seed_generators(self.seeds, _EXPLORE)
+        self._explore_rngs = [np.random.default_rng([seed, _EXPLORE]) for seed in self.seeds]
         self._buf = _EpisodeBuffers.allocate(S, T, A, n_obs, K, D)
         self.episode = 0
 
@@ -179,58 +188,55 @@ class Trainer:
         span = max(1.0, cfg.anneal_fraction * self.episodes)
         return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(1.0, episode / span)
 
-    def _draw(self) -> tuple[torch.Tensor, torch.Tensor]:
+    def _draw(self) -> tuple[np.ndarray, torch.Tensor]:
         """This episode's uniforms for every seed, from each seed's own stream:
         exploration ``(S, T, A, K + 1)`` and replay picks ``(G, S, N)``."""
         S, A, K, T = len(self.seeds), len(self.agents), self.core.n_actions, self.core.max_steps
         G, N = self.config.learner.grad_steps, self.config.replay.batch_size
         n_explore = T * A * (K + 1)
-        u = torch.stack(
-            [
-                torch.rand(n_explore + G * N, generator=g, dtype=torch.float64)
-                for g in self._explore_gens
-            ]
-        )
-        return u[:, :n_explore].view(S, T, A, K + 1), u[:, n_explore:].reshape(S, G, N).transpose(
-            0, 1
-        )
+        u = np.stack([rng.random(n_explore + G * N) for rng in self._explore_rngs])
+        picks_GSN = torch.from_numpy(u[:, n_explore:]).view(S, G, N).transpose(0, 1)
+        return u[:, :n_explore].reshape(S, T, A, K + 1), picks_GSN
 
     def rollout(
-        self, epsilon: float, noise_STAK: torch.Tensor | None
+        self, epsilon: float, noise_STAK: np.ndarray | None
     ) -> tuple[np.ndarray, torch.Tensor]:
         """One episode of every seed into the episode buffers.
 
         Returns per-agent undiscounted returns ``(S, A)`` and each seed's number of
         steps taken before all its agents finished or time ran out, ``length_S``.
-        ``noise_STAK`` None means greedy actions (a test episode).
+        ``noise_STAK`` None means greedy actions (a test episode). The hot loop works
+        on numpy views of the preallocated buffers: no tensors are created per step
+        except the network's activations.
         """
         core, buf, net = self.core, self._buf, self.learner.net
+        obs, mask, alive, gstate, action, reward = buf.numpy_views()
         S, A = len(self.seeds), len(self.agents)
         state = core.reset(S)
         alive_SA = np.ones((S, A), dtype=bool)
         returns_SA = np.zeros((S, A))
         t = 0
-        with torch.no_grad():
+        with torch.inference_mode():
             while True:
-                buf.obs[:, t] = torch.from_numpy(core.observe(state))
-                buf.mask[:, t] = torch.from_numpy(core.action_mask(state))
-                buf.alive[:, t] = torch.from_numpy(alive_SA)
-                buf.state[:, t] = torch.from_numpy(core.global_state(state))
+                obs[:, t] = core.observe(state)
+                mask[:, t] = core.action_mask(state)
+                alive[:, t] = alive_SA
+                gstate[:, t] = core.global_state(state)
                 if t == core.max_steps or not alive_SA.any():
                     break
-                q_SAK = net(buf.obs[:, t].unsqueeze(2)).squeeze(2)
-                action_SA = q_SAK.masked_fill(~buf.mask[:, t], -torch.inf).argmax(2)
+                q_SAK = net(buf.obs[:, t].unsqueeze(2))[:, :, 0].numpy()
+                action_SA = np.where(mask[:, t], q_SAK, -np.inf).argmax(2)
                 if noise_STAK is not None:
                     u_SAK = noise_STAK[:, t]
-                    random_SA = u_SAK[..., 1:].masked_fill(~buf.mask[:, t], -1.0).argmax(2)
-                    action_SA = torch.where(u_SAK[..., 0] < epsilon, random_SA, action_SA)
-                buf.action[:, t] = action_SA
-                state, result = core.step(state, action_SA.numpy())
-                buf.reward[:, t] = torch.from_numpy(result.reward_BA)
+                    random_SA = np.where(mask[:, t], u_SAK[..., 1:], -1.0).argmax(2)
+                    action_SA = np.where(u_SAK[..., 0] < epsilon, random_SA, action_SA)
+                action[:, t] = action_SA
+                state, result = core.step(state, action_SA)
+                reward[:, t] = result.reward_BA
                 returns_SA += result.reward_BA
                 alive_SA = alive_SA & ~result.terminated_BA
                 t += 1
-        length_S = buf.alive[:, :t].any(dim=2).sum(dim=1)
+        length_S = torch.from_numpy(alive[:, :t].any(axis=2).sum(axis=1))
         return returns_SA, length_S
 
     def test_episode(self) -> np.ndarray:

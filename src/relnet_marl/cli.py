@@ -1,0 +1,233 @@
+"""``relnet``: train, evaluate and inspect relationship-aware value factorisation.
+
+Subcommands: ``train``, ``eval``, ``graphs list|show``, ``solve``. Bad input ends the
+program with one line on stderr naming the problem and exit status 2 (no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+from relnet_marl.config import ConfigError, TrainConfig, describe_keys, load_config_file
+from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+# Flags that set one config key each: flag -> (key, help).
+TRAIN_FLAGS = {
+    "--env": ("env.name", "world: switch or resource_grid"),
+    "--n-agents": ("env.n_agents", "Switch: number of agents (2-4)"),
+    "--scenario": ("env.scenario", "ResourceGrid scenario, e.g. rc"),
+    "--graph": ("reward.graph", "relational graph: a registered name or a JSON/YAML file"),
+    "--aggregator": ("reward.aggregator", "reward aggregator: relational or sum"),
+    "--mixer": ("mixer.name", "value mixer: vdn, qmix or none"),
+    "--episodes": ("run.episodes", "training episodes per seed (default: the env's budget)"),
+}
+
+
+def _seeds(text: str) -> str:
+    """``N`` means seeds 0..N-1; a comma list names the seeds."""
+    if "," in text:
+        return text
+    if not text.isdigit() or int(text) < 1:
+        raise UsageError(f"--seeds: expected a positive count or a comma list, got {text!r}")
+    return ",".join(str(s) for s in range(int(text)))
+
+
+def _build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="relnet", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    train = sub.add_parser(
+        "train",
+        help="train a population of seeds",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="config keys for --set (and for --config files, as nested sections):\n"
+        + describe_keys(),
+    )
+    for flag, (key, text) in TRAIN_FLAGS.items():
+        train.add_argument(flag, dest=key, metavar=key.split(".")[-1].upper(), help=text)
+    train.add_argument("--seeds", help="N (seeds 0..N-1) or a comma list of seeds")
+    train.add_argument(
+        "--freeze",
+        action="append",
+        default=[],
+        metavar="AGENT@EPISODE",
+        help="stop updating AGENT's network after EPISODE (repeatable)",
+    )
+    train.add_argument("--config", help="YAML/JSON file of config sections")
+    train.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any config key (repeatable), e.g. learner.lr=5e-4",
+    )
+    train.add_argument("--out", default="runs/latest", help="run directory (default runs/latest)")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    ev = sub.add_parser("eval", help="greedy episodes from a run directory's checkpoint")
+    ev.add_argument("run_dir")
+    ev.add_argument("--render", metavar="OUT.gif", help="save an animation of seed 0's episode")
+
+    graphs = sub.add_parser("graphs", help="list or show relational graphs")
+    gsub = graphs.add_subparsers(dest="graphs_command", required=True, parser_class=_Parser)
+    gsub.add_parser("list", help="registered graph names")
+    show = gsub.add_parser("show", help="a graph's matrix and each agent's reward weight")
+    show.add_argument("graph", metavar="NAME|FILE")
+
+    solve = sub.add_parser("solve", help="exact optimum of a world under a weighted team reward")
+    solve.add_argument("--env", default="switch")
+    solve.add_argument("--n-agents", type=int, default=2)
+    solve.add_argument("--scenario")
+    group = solve.add_mutually_exclusive_group()
+    group.add_argument("--weights", help="comma list, one reward weight c_j per agent")
+    group.add_argument("--graph", metavar="NAME|FILE", help="take the weights from a graph")
+    solve.add_argument("--gamma", type=float, default=0.99)
+    solve.add_argument("--json", action="store_true", help="print JSON")
+    return parser
+
+
+def _train_config(args: argparse.Namespace) -> TrainConfig:
+    """Defaults, then the config file, then the flags, then ``--set`` (last wins)."""
+    config = TrainConfig()
+    if args.config:
+        config.update(load_config_file(args.config))
+    for key, _ in TRAIN_FLAGS.values():
+        value = getattr(args, key)
+        if value is not None:
+            config.set(key, value)
+    if args.seeds is not None:
+        config.set("run.seeds", _seeds(args.seeds))
+    if args.freeze:
+        config.set("run.freeze", ",".join(args.freeze))
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise UsageError(f"--set expects KEY=VALUE, got {item!r}")
+        config.set(key.strip(), value.strip())
+    return config
+
+
+def _format_final(summary: dict) -> str:
+    lines = [f"{'agent':8} {'mean':>8} {'ci95':>7}  per seed"]
+    for agent, stats in summary["final"].items():
+        per_seed = " ".join(f"{v:.2f}" for v in stats["per_seed"])
+        lines.append(f"{agent:8} {stats['mean']:8.2f} {stats['ci95']:7.2f}  {per_seed}")
+    return "\n".join(lines)
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    from relnet_marl.runner import Trainer
+
+    trainer = Trainer(_train_config(args))
+    print(
+        f"training {trainer.config.mixer.name} on {trainer.config.env.name} with graph "
+        f"{trainer.graph.name!r} (weights {trainer.graph.weights().tolist()}), "
+        f"seeds {trainer.seeds}, {trainer.episodes} episodes -> {args.out}",
+        file=sys.stderr,
+    )
+    summary = trainer.train(out_dir=args.out, progress=not args.no_progress)
+    print(_format_final(summary))
+
+
+def _cmd_eval(args: argparse.Namespace) -> None:
+    from relnet_marl.runner import Trainer
+
+    trainer = Trainer.from_run(args.run_dir)
+    returns_SA = trainer.test_episode()
+    print(f"{'seed':>6} " + " ".join(f"{a:>8}" for a in trainer.agents))
+    for seed, row in zip(trainer.seeds, returns_SA, strict=True):
+        print(f"{seed:>6} " + " ".join(f"{v:8.2f}" for v in row))
+    print(f"{'mean':>6} " + " ".join(f"{v:8.2f}" for v in returns_SA.mean(0)))
+    if args.render:
+        from relnet_marl.render import render_episode
+
+        render_episode(trainer, Path(args.render))
+        print(f"wrote {args.render}", file=sys.stderr)
+
+
+def _graph_text(graph: RelationalGraph) -> str:
+    agents = graph.agents
+    width = max(8, *(len(a) + 1 for a in agents))
+    lines = [f"graph {graph.name!r}: w[i -> j] (row i cares about column j)"]
+    lines.append(" " * width + "".join(f"{a:>{width}}" for a in agents))
+    for name, row in zip(agents, graph.matrix(), strict=True):
+        lines.append(f"{name:<{width}}" + "".join(f"{v:>{width}g}" for v in row))
+    lines.append("reward weight c_j = sum_i w_ij:")
+    lines += [f"  {a}: {c:g}" for a, c in zip(agents, graph.weights(), strict=True)]
+    return "\n".join(lines)
+
+
+def _cmd_graphs(args: argparse.Namespace) -> None:
+    if args.graphs_command == "list":
+        for name in GRAPHS.names():
+            graph = resolve_graph(name)
+            weights = ", ".join(
+                f"{a}={c:g}" for a, c in zip(graph.agents, graph.weights(), strict=True)
+            )
+            print(f"{name:10} {weights}")
+    else:
+        print(_graph_text(resolve_graph(args.graph)))
+
+
+def _cmd_solve(args: argparse.Namespace) -> None:
+    from relnet_envs.solver import solve
+    from relnet_marl.config import EnvConfig
+    from relnet_marl.envs import make_core
+
+    core = make_core(EnvConfig(name=args.env, n_agents=args.n_agents, scenario=args.scenario))
+    if args.graph:
+        weights = resolve_graph(args.graph).for_agents(core.agents).weights().tolist()
+    elif args.weights:
+        try:
+            weights = [float(w) for w in args.weights.split(",")]
+        except ValueError:
+            raise UsageError(
+                f"--weights: expected a comma list of numbers, got {args.weights!r}"
+            ) from None
+    else:
+        weights = [1.0] * core.n_agents
+    solution = solve(core, weights, gamma=args.gamma)
+    if args.json:
+        print(json.dumps({"team_value": solution.team_value, "outcomes": solution.outcomes}))
+        return
+    print(f"team value {solution.team_value:.6g} (weights {weights}, gamma {args.gamma})")
+    for outcome in solution.outcomes:
+        print("  " + " ".join(f"{a}={v:.2f}" for a, v in outcome.items()))
+
+
+COMMANDS = {"train": _cmd_train, "eval": _cmd_eval, "graphs": _cmd_graphs, "solve": _cmd_solve}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``relnet`` console script; returns the exit status."""
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+        COMMANDS[args.command](args)
+    except (UsageError, ConfigError, ValueError, OSError) as exc:
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"relnet: error: {message}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("relnet: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""The ``relnet`` command line: subcommands, and bad input as one line with status 2."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from relnet_marl.cli import main
+
+SMALL = ["--episodes", "3", "--seeds", "2", "--no-progress", "--set", "network.hidden=16,16"]
+
+
+def _one_line_error(capsys, argv: list[str], needle: str) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert err.startswith("relnet: error: ")
+    assert needle in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["train", "--graph", "zz"], "unknown graph 'zz'"),
+        (["train", "--mixer", "nope"], "unknown mixer 'nope'"),
+        (["train", "--env", "nope"], "unknown env 'nope'"),
+        (["train", "--n-agents", "7"], "n_agents"),
+        (["train", "--episodes", "0"], "run.episodes must be positive"),
+        (["train", "--episodes", "many"], "run.episodes: expected int"),
+        (["train", "--graph", "e"], "env has"),
+        (["train", "--seeds", "-1"], "--seeds"),
+        (["train", "--set", "learner.nope=1"], "unknown config key 'learner.nope'"),
+        (["train", "--set", "lr"], "KEY=VALUE"),
+        (["train", "--freeze", "purple@1"], "bad freeze"),
+        (["train", "--config", "/nonexistent/c.yaml"], "cannot read config file"),
+        (["train", "--unknown-flag"], "unrecognized arguments"),
+        (["graphs", "show", "missing.json"], "cannot read graph file"),
+        (["eval", "/nonexistent/run"], "not a complete run directory"),
+        (["solve", "--weights", "1,x"], "--weights"),
+        (["solve", "--weights", "1,2,3"], "one weight per agent"),
+        ([], "required"),
+    ],
+)
+def test_bad_input_is_one_line_and_status_2(capsys, argv: list[str], needle: str) -> None:
+    _one_line_error(capsys, argv, needle)
+
+
+def test_bad_graph_files(capsys, tmp_path) -> None:
+    weight = tmp_path / "w.json"
+    weight.write_text(json.dumps({"agents": ["red", "blue"], "edges": [["red", "blue", 2]]}))
+    _one_line_error(capsys, ["train", "--graph", str(weight)], "not in [0, 1]")
+    agent = tmp_path / "agent.yaml"
+    agent.write_text("agents: [red, purple]\nedges: [[red, purple, 1.0]]\n")
+    _one_line_error(capsys, ["train", "--graph", str(agent)], "env has")
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("agents: [red\n")
+    _one_line_error(capsys, ["graphs", "show", str(broken)], "malformed")
+
+
+def test_graphs_list_and_show(capsys) -> None:
+    assert main(["graphs", "list"]) == 0
+    out = capsys.readouterr().out
+    assert "g          red=0.1, blue=2, green=3" in out
+    assert main(["graphs", "show", "b"]) == 0
+    out = capsys.readouterr().out
+    assert "blue: 2" in out
+    assert "red: 1" in out
+
+
+def test_solve_prints_the_optimum_as_json(capsys) -> None:
+    assert main(["solve", "--env", "switch", "--n-agents", "2", "--graph", "c", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["outcomes"] == [{"red": 4.4, "blue": 3.9}]
+    assert main(["solve", "--n-agents", "3", "--weights", "0.1,2,3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["outcomes"] == [
+        {"red": 3.2, "blue": 3.8, "green": 4.4}
+    ]
+
+
+def test_train_writes_a_run_that_eval_reads(capsys, tmp_path) -> None:
+    config = tmp_path / "c.yaml"
+    config.write_text("learner:\n  gamma: 0.9\nrun:\n  test_every: 2\n")
+    out = tmp_path / "run"
+    argv = ["train", "--graph", "b", "--config", str(config), "--out", str(out), *SMALL]
+    assert main([*argv, "--set", "learner.lr=0.002", "--freeze", "red@1"]) == 0
+    printed = capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0, 1]
+    assert summary["episodes"] == 3
+    resolved = json.loads((out / "config.json").read_text())
+    assert resolved["learner"] == {"lr": 0.002, "gamma": 0.9, "grad_steps": 10, "target_every": 200}
+    assert resolved["run"]["freeze"] == ["red@1"]
+    assert resolved["run"]["test_every"] == 2
+    assert "red" in printed
+    assert main(["eval", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split() == ["seed", "red", "blue"]
+    means = [float(v) for v in lines[-1].split()[1:]]
+    assert means == pytest.approx([summary["final"][a]["mean"] for a in ("red", "blue")], abs=0.01)
+
+
+def test_console_script_runs() -> None:
+    result = subprocess.run(
+        [sys.executable, "-m", "relnet_marl.cli", "graphs", "show", "nope"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip() == (
+        "relnet: error: unknown graph 'nope' (known: a, b, c, d, e, f, g, h, i; or a file)"
+    )

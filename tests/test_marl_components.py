@@ -1,0 +1,179 @@
+"""Networks, replay, mixers, aggregators and the learner, checked against plain computations."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from relnet_marl.aggregators import AGGREGATORS
+from relnet_marl.config import LearnerConfig, MixerConfig
+from relnet_marl.graphs import PRESETS
+from relnet_marl.learner import Learner
+from relnet_marl.mixers import MIXERS, MixerSpec
+from relnet_marl.networks import AgentNetworks
+from relnet_marl.replay import Replay
+from relnet_marl.runner import seed_generators
+
+S, A, B, OBS, K, D = 3, 2, 5, 4, 5, 7
+
+
+def _net(shared: bool = False, seeds=(0, 1, 2)) -> AgentNetworks:
+    return AgentNetworks(A, OBS, K, (16, 16), seed_generators(seeds, 0), shared=shared)
+
+
+def test_batched_networks_equal_one_mlp_per_seed_and_agent() -> None:
+    net = _net()
+    obs = torch.randn(S, A, B, OBS)
+    q = net(obs)
+    assert q.shape == (S, A, B, K)
+    for s in range(S):
+        for a in range(A):
+            x = obs[s, a]
+            for i, layer in enumerate(net.layers):
+                x = x @ layer.weight[s, a] + layer.bias[s, a, 0]
+                x = torch.relu(x) if i < len(net.layers) - 1 else x
+            torch.testing.assert_close(q[s, a], x)
+
+
+def test_shared_network_sees_an_agent_id() -> None:
+    net = _net(shared=True)
+    assert net.layers[0].weight.shape == (S, 1, OBS + A, 16)
+    obs = torch.randn(S, 1, B, OBS).expand(S, A, B, OBS)
+    q = net(obs)
+    assert not torch.allclose(q[:, 0], q[:, 1])  # same observation, different agent id
+
+
+def test_a_seeds_initial_weights_do_not_depend_on_the_population() -> None:
+    alone, together = _net(seeds=(2,)), _net(seeds=(0, 1, 2))
+    for p1, p3 in zip(alone.parameters(), together.parameters(), strict=True):
+        torch.testing.assert_close(p1[0], p3[2], rtol=0, atol=0)
+
+
+def test_replay_keeps_each_seeds_valid_steps_in_a_ring() -> None:
+    replay = Replay(2, 4, {"x": ((), torch.float32)})
+    steps = torch.arange(3.0).expand(2, 3) + torch.tensor([[0.0], [100.0]])
+    replay.add({"x": steps}, torch.tensor([3, 1]))
+    assert replay.size_S.tolist() == [3, 1]
+    replay.add({"x": steps + 10}, torch.tensor([3, 3]))
+    assert replay.size_S.tolist() == [4, 4]
+    # seed 0: 0, 1, 2, then 10 (slot 3), 11, 12 overwrite slots 0, 1
+    assert replay.data["x"][0].tolist() == [11.0, 12.0, 2.0, 10.0]
+    assert replay.data["x"][1].tolist() == [100.0, 110.0, 111.0, 112.0]
+    batch = replay.sample(torch.tensor([[0.0, 0.99], [0.3, 0.6]], dtype=torch.float64))
+    assert batch["x"].tolist() == [[11.0, 10.0], [110.0, 111.0]]
+
+
+def _spec(name: str = "vdn") -> MixerSpec:
+    return MixerSpec(
+        A, D, MixerConfig(name=name, embed_dim=8, hypernet_dim=16), seed_generators(range(S), 0)
+    )
+
+
+def test_vdn_sums_only_the_agents_still_alive() -> None:
+    mixer = MIXERS.get("vdn")(_spec())
+    q = torch.tensor([[[1.0, 2.0], [3.0, 4.0]]]).expand(S, 2, 2)
+    alive = torch.tensor([[[True, True], [True, False]]]).expand(S, 2, 2)
+    out = mixer(q, alive, torch.zeros(S, 2, D))
+    assert out[0].tolist() == [[3.0], [3.0]]
+    reward, alive_h = mixer.reduce(torch.ones(S, 2, 2), torch.zeros(S, 2, 2, dtype=torch.bool))
+    assert reward.shape == (S, 2, 1)
+    assert not alive_h.any()
+
+
+def test_qmix_is_monotonic_and_ignores_finished_agents() -> None:
+    mixer = MIXERS.get("qmix")(_spec("qmix"))
+    q = torch.randn(S, B, A, requires_grad=True)
+    state = torch.randn(S, B, D)
+    alive = torch.ones(S, B, A, dtype=torch.bool)
+    out = mixer(q, alive, state)
+    assert out.shape == (S, B, 1)
+    (grad,) = torch.autograd.grad(out.sum(), q)
+    assert (grad >= 0).all()
+    dead = alive.clone()
+    dead[:, :, 1] = False
+    changed = q.detach().clone()
+    changed[:, :, 1] += 100.0
+    torch.testing.assert_close(mixer(q, dead, state), mixer(changed, dead, state))
+
+
+def test_independent_mixer_keeps_one_head_per_agent() -> None:
+    mixer = MIXERS.get("none")(_spec("none"))
+    q = torch.randn(S, B, A)
+    alive = torch.ones(S, B, A, dtype=torch.bool)
+    assert torch.equal(mixer(q, alive, torch.zeros(S, B, D)), q)
+
+
+def test_relational_aggregator_weights_rewards_by_the_graph() -> None:
+    reward = torch.tensor([[[1.0, 10.0]]])
+    b = AGGREGATORS.get("relational")(PRESETS["b"])  # red -> blue: red values r_red + r_blue
+    assert b(reward).tolist() == [[[11.0, 10.0]]]
+    assert b(reward).sum().item() == 1.0 * 1 + 2.0 * 10  # c = (1, 2)
+    a = AGGREGATORS.get("relational")(PRESETS["a"])
+    total = AGGREGATORS.get("sum")(PRESETS["a"])
+    r = torch.randn(S, B, A)
+    assert torch.equal(a(r), total(r))
+
+
+def _batch(seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {
+        "obs": torch.rand(S, B, A, OBS, generator=g),
+        "next_obs": torch.rand(S, B, A, OBS, generator=g),
+        "action": torch.randint(0, K, (S, B, A), generator=g),
+        "reward": torch.rand(S, B, A, generator=g),
+        "alive": torch.ones(S, B, A, dtype=torch.bool),
+        "next_alive": torch.rand(S, B, A, generator=g) > 0.3,
+        "next_mask": torch.rand(S, B, A, K, generator=g) > 0.2,
+        "state": torch.rand(S, B, D, generator=g),
+        "next_state": torch.rand(S, B, D, generator=g),
+    }
+
+
+def _learner(graph: str = "b", gamma: float = 0.9) -> Learner:
+    net = _net()
+    mixer = MIXERS.get("vdn")(_spec())
+    agg = AGGREGATORS.get("relational")(PRESETS[graph])
+    return Learner(net, mixer, agg, LearnerConfig(gamma=gamma))
+
+
+def test_td_target_by_hand() -> None:
+    learner, batch = _learner(), _batch()
+    batch["next_mask"][..., 0] = True  # every agent has an allowed action
+    y = learner.td_target(batch)
+    q = learner.target_net(batch["next_obs"].transpose(1, 2)).transpose(1, 2)  # (S, B, A, K)
+    best = q.masked_fill(~batch["next_mask"], float("-inf")).amax(-1)
+    bootstrap = (best * batch["next_alive"]).sum(-1)
+    reward = batch["reward"][..., 0] + 2 * batch["reward"][..., 1]  # graph b: c = (1, 2)
+    alive = batch["next_alive"].any(-1)
+    torch.testing.assert_close(y[..., 0], reward + 0.9 * alive * bootstrap)
+
+
+def test_seeds_learn_independently() -> None:
+    """One seed's update is unaffected by what the other seeds' data is (Adam included)."""
+    one, two = _learner(), _learner()
+    b1, b2 = _batch(0), _batch(0)
+    for key in b2:
+        b2[key][1:] = _batch(1)[key][1:]
+    for _ in range(3):
+        one.update(b1)
+        two.update(b2)
+    for p1, p2 in zip(one.net.parameters(), two.net.parameters(), strict=True):
+        torch.testing.assert_close(p1[0], p2[0])
+        assert not torch.allclose(p1[1], p2[1])
+
+
+def test_frozen_agents_stop_changing_and_others_keep_learning() -> None:
+    learner, batch = _learner(), _batch()
+    learner.update(batch)
+    learner.freeze([1])
+    before = [p.detach().clone() for p in learner.net.parameters()]
+    for _ in range(3):
+        learner.update(batch)
+    for old, new in zip(before, learner.net.parameters(), strict=True):
+        assert torch.equal(old[:, 1], new[:, 1])
+        assert not torch.equal(old[:, 0], new[:, 0])
+
+
+def test_freezing_shared_parameters_is_refused() -> None:
+    with pytest.raises(ValueError, match="per-agent"):
+        _net(shared=True).agent_mask([0])

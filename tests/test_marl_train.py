@@ -1,0 +1,155 @@
+"""The population trainer end to end: determinism, equivalences, run directory, freezing."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from relnet_marl.config import TrainConfig
+from relnet_marl.runner import Trainer
+
+
+def _config(**overrides: object) -> TrainConfig:
+    config = TrainConfig()
+    config.set("run.seeds", "0,1")
+    config.set("run.episodes", 12)
+    config.set("run.test_every", 5)
+    config.set("learner.target_every", 4)
+    config.set("network.hidden", "32,32")
+    for key, value in overrides.items():
+        config.set(key.replace("__", "."), value)
+    return config
+
+
+def _params(trainer: Trainer) -> list[torch.Tensor]:
+    learner = trainer.learner
+    return [p.detach().clone() for p in (*learner.net.parameters(), *learner.mixer.parameters())]
+
+
+def _assert_identical(a: list[torch.Tensor], b: list[torch.Tensor]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert torch.equal(x, y)
+
+
+@pytest.mark.parametrize("mixer", ["vdn", "qmix", "none"])
+def test_same_config_and_seeds_are_bit_identical(mixer: str) -> None:
+    runs = []
+    for _ in range(2):
+        trainer = Trainer(_config(mixer__name=mixer, reward__graph="b"))
+        summary = trainer.train()
+        runs.append((_params(trainer), summary))
+    _assert_identical(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+    other = Trainer(_config(mixer__name=mixer, reward__graph="b", run__seeds="2,3"))
+    other.train()
+    assert not torch.equal(_params(other)[0], runs[0][0][0])
+
+
+def test_vdn_with_relational_graph_a_is_exactly_the_plain_sum() -> None:
+    relational = Trainer(_config(reward__graph="a", reward__aggregator="relational"))
+    plain = Trainer(_config(reward__aggregator="sum"))
+    relational.train()
+    plain.train()
+    _assert_identical(_params(relational), _params(plain))
+    changed = Trainer(_config(reward__graph="b"))
+    changed.train()
+    assert not torch.equal(_params(changed)[0], _params(plain)[0])
+
+
+def test_episode_buffers_mark_finished_agents_and_lengths() -> None:
+    trainer = Trainer(_config())
+    # Red walks its shortest path (DOWN, 5 x RIGHT, UP) and finishes at step 7; blue waits.
+    path = [0, 3, 3, 3, 3, 3, 2]
+    noise = np.zeros((2, trainer.core.max_steps, 2, 6))
+    for t, a in enumerate(path):
+        noise[:, t, 0, 1 + a] = 1.0  # the random action of red at step t
+    noise[:, :, 1, 1 + 4] = 1.0  # blue: NOOP
+    returns, length = trainer.rollout(1.0, noise)
+    np.testing.assert_allclose(returns[:, 0], 4.4)
+    np.testing.assert_allclose(returns[:, 1], -5.0)
+    assert length.tolist() == [50, 50]
+    alive = trainer._buf.alive
+    assert alive[:, :7, 0].all()
+    assert not alive[:, 7:, 0].any()
+    assert alive[:, :50, 1].all()
+    assert trainer._buf.reward[0, 6, 0] == 5.0
+    assert trainer._buf.reward[0, 7, 0] == 0.0
+
+
+def test_run_directory_and_eval(tmp_path) -> None:
+    trainer = Trainer(_config(reward__graph="c"))
+    summary = trainer.train(out_dir=tmp_path)
+    assert {p.name for p in tmp_path.iterdir()} >= {
+        "config.json",
+        "graph.json",
+        "checkpoint.pt",
+        "summary.json",
+        "metrics_seed0.csv",
+        "metrics_seed1.csv",
+    }
+    saved = json.loads((tmp_path / "summary.json").read_text())
+    assert saved == summary
+    assert saved["graph"] == "c"
+    assert saved["mixer"] == "vdn"
+    assert saved["seeds"] == [0, 1]
+    assert saved["episodes"] == 12
+    assert saved["weights"] == {"red": 2.0, "blue": 1.0}
+    for agent in ("red", "blue"):
+        final = saved["final"][agent]
+        values = final["per_seed"]
+        assert final["mean"] == pytest.approx(np.mean(values))
+        # two seeds: t_{0.975, 1} = 12.706
+        assert final["ci95"] == pytest.approx(
+            12.7062 * np.std(values, ddof=1) / np.sqrt(2), abs=1e-3
+        )
+    config = TrainConfig.from_dict(json.loads((tmp_path / "config.json").read_text()))
+    assert config == trainer.config
+    rows = list(csv.DictReader((tmp_path / "metrics_seed1.csv").open()))
+    assert [int(r["episode"]) for r in rows] == list(range(1, 13))
+    tested = [int(r["episode"]) for r in rows if r["test_red"] != ""]
+    assert tested == [5, 10, 12]
+    assert float(rows[-1]["test_blue"]) == saved["final"]["blue"]["per_seed"][1]
+    assert float(rows[0]["epsilon"]) == 1.0
+    # eval: the checkpoint's greedy policy gives the final test rewards again
+    restored = Trainer.from_run(tmp_path)
+    np.testing.assert_allclose(
+        restored.test_episode(),
+        [[saved["final"][a]["per_seed"][s] for a in ("red", "blue")] for s in (0, 1)],
+    )
+
+
+def test_freeze_schedule_stops_one_agents_updates() -> None:
+    trainer = Trainer(_config(run__freeze="blue@5"))
+    for _ in range(5):
+        trainer.train_episode()
+    frozen = _params(trainer)
+    trainer.train()
+    assert trainer.learner.frozen_agents == [1]
+    for old, new in zip(frozen, _params(trainer), strict=True):
+        assert torch.equal(old[:, 1], new[:, 1])
+        assert not torch.equal(old[:, 0], new[:, 0])
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "message"),
+    [
+        ("run.episodes", 0, "run.episodes must be positive"),
+        ("run.freeze", "purple@3", "bad freeze"),
+        ("run.freeze", "blue@99", "episode must be in"),
+        ("reward.graph", "e", "env has"),
+        ("mixer.name", "nope", "unknown mixer 'nope'"),
+        ("reward.aggregator", "nope", "unknown aggregator"),
+        ("env.name", "nope", "unknown env"),
+        ("env.n_agents", 5, "n_agents"),
+    ],
+)
+def test_bad_settings_fail_before_training(key: str, value: object, message: str) -> None:
+    config = _config()
+    config.set(key, value)
+    with pytest.raises(ValueError, match=message):
+        Trainer(config)
