@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import types
 
 import numpy as np
 import pettingzoo
@@ -53,7 +54,22 @@ def test_render(mod, kwargs, capsys) -> None:
     render_test(functools.partial(mod.env, **kwargs))
 
 
-@pytest.mark.parametrize("mod", [switch_v0, resource_grid_v0])
+# max_cycles_test needs episodes that cannot end before its 4 cycles: Switch's first
+# crossing takes 7 steps; on this grid the resource is 6 steps from both agents.
+FAR_LAYOUT = ["R....", ".....", "....*", ".....", "B...."]
+
+
+@pytest.mark.parametrize(
+    "mod",
+    [
+        switch_v0,
+        types.SimpleNamespace(
+            parallel_env=functools.partial(resource_grid_v0.parallel_env, layout=FAR_LAYOUT),
+            env=functools.partial(resource_grid_v0.env, layout=FAR_LAYOUT),
+        ),
+    ],
+    ids=["switch_v0", "resource_grid_v0"],
+)
 def test_max_cycles(mod) -> None:
     max_cycles_test(mod)
 
