@@ -114,3 +114,16 @@ def test_console_script_runs() -> None:
     assert result.stderr.strip() == (
         "relnet: error: unknown graph 'nope' (known: a, b, c, d, e, f, g, h, i; or a file)"
     )
+
+
+def test_eval_renders_a_gif_of_the_greedy_episode(capsys, tmp_path) -> None:
+    out = tmp_path / "run"
+    assert main(["train", "--out", str(out), *SMALL]) == 0
+    gif = tmp_path / "episode.gif"
+    assert main(["eval", str(out), "--render", str(gif)]) == 0
+    data = gif.read_bytes()
+    assert data[:6] == b"GIF89a"
+    from PIL import Image
+
+    with Image.open(gif) as image:
+        assert image.n_frames >= 2
