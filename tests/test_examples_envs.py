@@ -20,5 +20,5 @@ def test_example_runs(script: str, capsys, monkeypatch) -> None:
     if script == "pettingzoo_loop.py":
         assert "{'red': 4.4, 'blue': 3.9}" in out
     else:
-        assert "switch (3 agents): 3 slots" in out
+        assert "switch (3 agents): 12 slots" in out  # 4 copies x 3 agents
         assert "agent-episode ends 0" not in out

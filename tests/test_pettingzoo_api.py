@@ -80,7 +80,7 @@ def test_registry_makes_both_envs() -> None:
     aec = pettingzoo.make("aec", "relnet/ResourceGrid-v0", scenario="rc_bc")
     aec.reset(seed=0)
     assert aec.agent_selection == "red"
-    assert aec.unwrapped.env.config.battery == (10, 5)
+    assert aec.unwrapped.config.battery == (10, 5)
 
 
 def test_metadata_follows_pettingzoo_conventions() -> None:
