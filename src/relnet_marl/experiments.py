@@ -1,0 +1,111 @@
+"""The paper's experiments (Tables I and II) as presets, with the paper's numbers beside them.
+
+Each id names one setting: a world, a relational graph, a mixer, an episode budget
+and a freeze schedule. ``x-vdn`` is VDN (graph a, d or h: self-loops only); the
+letter is the graph preset (``relnet graphs show b``). The paper's budgets are used
+where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
+elsewhere the trainer's default budget for that world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from relnet_marl.config import TrainConfig
+from relnet_marl.envs import GRID_EPISODES, SWITCH_EPISODES
+
+
+@dataclass(frozen=True)
+class Experiment:
+    id: str
+    table: str
+    """``I`` (grid world) or ``II`` (Switch)."""
+    env: str
+    graph: str
+    episodes: int
+    n_agents: int = 2
+    scenario: str | None = None
+    mixer: str = "vdn"
+    freeze: tuple[str, ...] = ()
+    paper: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """The paper's (mean, 95% CI half-width) per agent."""
+
+    @property
+    def is_vdn(self) -> bool:
+        """Self-loops only: success is judged on the collective reward."""
+        return self.id.endswith("-vdn")
+
+    def config(self, seeds: tuple[int, ...]) -> TrainConfig:
+        cfg = TrainConfig()
+        cfg.env.name = self.env
+        cfg.env.n_agents = self.n_agents
+        cfg.env.scenario = self.scenario
+        cfg.reward.graph = self.graph
+        cfg.mixer.name = self.mixer
+        cfg.run.episodes = self.episodes
+        cfg.run.freeze = self.freeze
+        cfg.run.seeds = seeds
+        cfg.run.tensorboard = False
+        return cfg
+
+
+def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, float]) -> Experiment:
+    scenario = id_.split("-")[0]
+    return Experiment(
+        id=id_,
+        table="I",
+        env="resource_grid",
+        scenario=scenario,
+        graph=graph,
+        episodes=GRID_EPISODES[scenario],
+        paper={"red": red, "blue": blue},
+    )
+
+
+def _switch(id_: str, graph: str, *paper: tuple[float, float], **kw: object) -> Experiment:
+    n = len(paper)
+    agents = ("red", "blue", "green", "yellow")[:n]
+    return Experiment(
+        id=id_,
+        table="II",
+        env="switch",
+        n_agents=n,
+        graph=graph,
+        episodes=int(kw.pop("episodes", SWITCH_EPISODES[n])),
+        paper=dict(zip(agents, paper, strict=True)),
+        **kw,  # type: ignore[arg-type]
+    )
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    e.id: e
+    for e in (
+        _grid("rc-b", "b", (-4.2, 0.4), (7.0, 0.0)),
+        _grid("rc-c", "c", (9.0, 0.0), (-2.0, 0.0)),
+        _grid("rc_rm-c", "c", (7.0, 0.0), (-3.0, 0.3)),
+        _grid("rc_rm-b", "b", (-4.0, 0.0), (7.0, 0.0)),
+        _grid("drc_rm-vdn", "a", (-7.4, 11.1), (-11.7, 11.6)),
+        _grid("drc_rm-c", "c", (2.4, 6.3), (0.9, 3.1)),
+        _grid("rc_bc-vdn", "a", (2.0, 1.0), (0.3, 2.3)),
+        _grid("rc_bc-b", "b", (5.0, 0.0), (7.9, 0.2)),
+        _switch("switch2-vdn", "a", (4.10, 0.19), (4.15, 0.15)),
+        _switch("switch2-b", "b", (3.80, 0.00), (4.40, 0.00)),
+        _switch("switch2-c", "c", (4.39, 0.02), (3.86, 0.06)),
+        _switch("switch3-vdn", "d", (4.38, 0.04), (3.66, 0.04), (4.35, 0.02)),
+        _switch("switch3-e", "e", (4.40, 0.00), (3.70, 0.00), (4.30, 0.00)),
+        _switch("switch3-f", "f", (3.75, 0.03), (4.40, 0.00), (3.76, 0.07)),
+        _switch("switch3-g", "g", (3.13, 0.03), (3.78, 0.02), (4.40, 0.00)),
+        _switch("switch4-vdn", "h", (3.70, 0.34), (3.78, 0.25), (3.77, 0.36), (3.80, 0.30)),
+        _switch("switch4-i", "i", (3.43, 0.29), (3.61, 0.17), (3.54, 0.23), (4.34, 0.09)),
+        _switch(
+            "switch4-i-frozen",
+            "i",
+            (3.47, 0.15),
+            (4.20, 0.00),
+            (3.54, 0.14),
+            (4.40, 0.00),
+            episodes=10_000,
+            freeze=("yellow@1000",),
+        ),
+    )
+}

@@ -1,0 +1,171 @@
+"""``relnet reproduce``: run the paper's experiments, locally or on a Ray cluster, then report.
+
+Each experiment is one population (all its seeds train together) in
+``OUT/runs/ID``. A finished run (its ``summary.json`` matches the requested seeds
+and budget) is kept and skipped; anything else is trained from scratch. One
+failing experiment does not stop the others: it is listed in the report.
+
+Backends
+    ``local`` runs one experiment per process, as many at once as the machine has
+    cores (each trainer uses one thread). ``ray`` makes every experiment a Ray task
+    (``--address`` joins a running cluster; without it a local Ray instance is
+    started); a task trains in its worker's scratch directory and sends the run
+    directory's files back, so workers need no shared file system, and a task whose
+    worker died is retried.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import tempfile
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.report import build_report
+from relnet_marl.runner import Trainer, write_atomic
+
+BACKENDS = ("local", "ray")
+_KEEP = ("config.json", "graph.json", "summary.json")
+
+
+@dataclass(frozen=True)
+class Outcome:
+    id: str
+    status: str
+    """``done`` (trained now), ``kept`` (already finished) or ``failed``."""
+    error: str = ""
+
+
+def is_finished(run_dir: Path, seeds: Sequence[int], episodes: int) -> bool:
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    return summary.get("seeds") == list(seeds) and summary.get("episodes") == episodes
+
+
+def _config(exp_id: str, seeds: Sequence[int], episodes: int | None):
+    config = EXPERIMENTS[exp_id].config(tuple(seeds))
+    if episodes is not None:
+        config.run.episodes = episodes
+    return config
+
+
+def train_files(exp_id: str, seeds: Sequence[int], episodes: int | None) -> dict[str, bytes]:
+    """Train one experiment in a scratch directory; its run directory's files (Ray's task)."""
+    with tempfile.TemporaryDirectory(prefix=f"relnet-{exp_id}-") as tmp:
+        Trainer(_config(exp_id, seeds, episodes)).train(tmp)
+        files = sorted(p for p in Path(tmp).iterdir() if p.is_file())
+        return {p.name: p.read_bytes() for p in files if p.name != "checkpoint.pt"}
+
+
+def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir: str) -> None:
+    """Train one experiment into its run directory (the local backend's task)."""
+    Trainer(_config(exp_id, seeds, episodes)).train(run_dir)
+
+
+def _write_files(run_dir: Path, files: dict[str, bytes]) -> None:
+    run_dir.mkdir(parents=True, exist_ok=True)
+    # The summary last: a run directory with a summary is a complete one.
+    for name in sorted(files, key=lambda n: n == "summary.json"):
+        write_atomic(run_dir / name, files[name])
+
+
+def _run_local(todo, seeds, episodes, runs: Path, workers: int, log) -> dict[str, str]:
+    errors: dict[str, str] = {}
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        futures = {
+            pool.submit(train_local, exp_id, list(seeds), episodes, str(runs / exp_id)): exp_id
+            for exp_id in todo
+        }
+        for future in as_completed(futures):
+            exp_id = futures[future]
+            try:
+                future.result()
+                log(f"{exp_id}: done")
+            except Exception as exc:  # one failure must not stop the others
+                errors[exp_id] = f"{type(exc).__name__}: {exc}"
+                log(f"{exp_id}: FAILED ({errors[exp_id]})")
+    return errors
+
+
+def _run_ray(todo, seeds, episodes, runs: Path, address: str | None, log) -> dict[str, str]:
+    try:
+        import ray  # an optional extra
+    except ImportError:
+        raise ValueError("the ray backend needs Ray: pip install 'relnet[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
+    task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(train_files)
+    refs = {task.remote(exp_id, list(seeds), episodes): exp_id for exp_id in todo}
+    errors: dict[str, str] = {}
+    pending = list(refs)
+    while pending:
+        ready, pending = ray.wait(pending, num_returns=1)
+        exp_id = refs[ready[0]]
+        try:
+            _write_files(runs / exp_id, ray.get(ready[0]))
+            log(f"{exp_id}: done")
+        except Exception as exc:  # one failure must not stop the others
+            errors[exp_id] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+            log(f"{exp_id}: FAILED ({errors[exp_id]})")
+    if started:
+        ray.shutdown()
+    return errors
+
+
+def reproduce(
+    ids: Sequence[str] | None = None,
+    seeds: Sequence[int] = tuple(range(10)),
+    out: str | Path = "results/paper",
+    backend: str = "local",
+    address: str | None = None,
+    workers: int | None = None,
+    episodes: int | None = None,
+    log: Callable[[str], None] = lambda msg: print(msg, file=sys.stderr),
+) -> list[Outcome]:
+    """Run the experiments not yet finished in ``out``, then rebuild its whole report.
+
+    ``episodes`` overrides every experiment's budget (for smoke tests and previews).
+    """
+    ids = list(ids) if ids else list(EXPERIMENTS)
+    unknown = [i for i in ids if i not in EXPERIMENTS]
+    if unknown:
+        raise ValueError(f"unknown experiment id(s) {unknown}; known: {', '.join(EXPERIMENTS)}")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    out = Path(out)
+    runs = out / "runs"
+    try:
+        runs.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create output directory {str(out)!r}: {exc.strerror}") from None
+    todo, outcomes = [], []
+    for exp_id in ids:
+        if is_finished(runs / exp_id, seeds, episodes or EXPERIMENTS[exp_id].episodes):
+            outcomes.append(Outcome(exp_id, "kept"))
+            log(f"{exp_id}: finished earlier, kept")
+        else:
+            shutil.rmtree(runs / exp_id, ignore_errors=True)
+            todo.append(exp_id)
+    if todo:
+        if backend == "local":
+            errors = _run_local(todo, seeds, episodes, runs, workers or os.cpu_count() or 1, log)
+        else:
+            errors = _run_ray(todo, seeds, episodes, runs, address, log)
+        outcomes += [
+            Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done") for i in todo
+        ]
+    build_report(out, errors={o.id: o.error for o in outcomes if o.error})
+    return outcomes

@@ -1,0 +1,107 @@
+"""`relnet reproduce`: tiny experiments through both backends, skipping, failures, reports."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.report import build_report
+from relnet_marl.reproduce import reproduce
+
+TINY = {"seeds": (0, 1), "episodes": 20}
+
+
+def _per_seed(out: Path) -> dict[str, dict]:
+    data = json.loads((out / "results.json").read_text())
+    return {e["id"]: {a: v["per_seed"] for a, v in e["final"].items()} for e in data["experiments"]}
+
+
+def test_every_paper_experiment_is_a_preset() -> None:
+    grid = ["rc-b", "rc-c", "rc_rm-c", "rc_rm-b", "drc_rm-vdn", "drc_rm-c", "rc_bc-vdn", "rc_bc-b"]
+    switch = ["switch2-vdn", "switch2-b", "switch2-c", "switch3-vdn", "switch3-e", "switch3-f"]
+    switch += ["switch3-g", "switch4-vdn", "switch4-i", "switch4-i-frozen"]
+    assert list(EXPERIMENTS) == grid + switch
+    assert EXPERIMENTS["rc_rm-c"].episodes == 25_000
+    assert EXPERIMENTS["drc_rm-c"].episodes == 40_000
+    assert EXPERIMENTS["rc_bc-b"].episodes == 10_000
+    assert EXPERIMENTS["switch4-i-frozen"].freeze == ("yellow@1000",)
+    assert EXPERIMENTS["switch4-i-frozen"].episodes == 10_000
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("paper")
+    outcomes = reproduce(["rc-c", "switch2-b"], out=out, backend="local", **TINY)
+    assert [o.status for o in outcomes] == ["done", "done"]
+    return out
+
+
+def test_local_backend_writes_results_tables_and_figures(local_run: Path) -> None:
+    data = json.loads((local_run / "results.json").read_text())
+    by_id = {e["id"]: e for e in data["experiments"]}
+    rc = by_id["rc-c"]
+    assert rc["optimal"] == {"red": 9.0, "blue": -2.0}
+    assert rc["paper"] == {"red": [9.0, 0.0], "blue": [-2.0, 0.0]}
+    assert rc["seeds"] == [0, 1]
+    assert rc["episodes"] == 20
+    assert 0.0 <= rc["success_rate"] <= 1.0
+    assert by_id["switch2-b"]["optimal"] == {"red": 3.8, "blue": 4.4}
+    table = (local_run / "results.md").read_text()
+    assert "## Table I: grid world" in table
+    assert "## Table II: Switch" in table
+    assert "(9.00 ± 0.00)" in table
+    assert "RA-VDN (b)" in table
+    for exp_id in ("rc-c", "switch2-b"):
+        png = (local_run / "figures" / f"{exp_id}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n"
+        assert len(png) > 5000
+
+
+def test_finished_runs_are_kept(local_run: Path) -> None:
+    before = (local_run / "runs" / "rc-c" / "summary.json").stat().st_mtime_ns
+    outcomes = reproduce(["rc-c"], out=local_run, backend="local", **TINY)
+    assert [o.status for o in outcomes] == ["kept"]
+    assert (local_run / "runs" / "rc-c" / "summary.json").stat().st_mtime_ns == before
+
+
+def test_report_rebuild_gives_the_same_results(local_run: Path, tmp_path: Path) -> None:
+    before = json.loads((local_run / "results.json").read_text())
+    (local_run / "results.json").unlink()
+    (local_run / "results.md").unlink()
+    build_report(local_run)
+    assert json.loads((local_run / "results.json").read_text()) == before
+    assert (local_run / "results.md").exists()
+
+
+def test_a_failing_experiment_does_not_stop_the_others(tmp_path: Path) -> None:
+    (tmp_path / "runs").mkdir()
+    (tmp_path / "runs" / "rc-b").write_text("a file where the run directory should be")
+    outcomes = reproduce(["rc-b", "rc-c"], out=tmp_path, backend="local", **TINY)
+    status = {o.id: o.status for o in outcomes}
+    assert status == {"rc-b": "failed", "rc-c": "done"}
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert [e["id"] for e in data["experiments"]] == ["rc-c"]
+    assert data["failed"][0]["id"] == "rc-b"
+    assert "rc-b" in (tmp_path / "results.md").read_text()
+
+
+def test_ray_backend_matches_local(local_run: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        outcomes = reproduce(["rc-c", "switch2-b"], out=tmp_path, backend="ray", **TINY)
+    finally:
+        ray.shutdown()
+    assert [o.status for o in outcomes] == ["done", "done"]
+    assert _per_seed(tmp_path) == _per_seed(local_run)  # same seeds, same numbers
+    assert (tmp_path / "runs" / "rc-c" / "metrics_seed1.csv").exists()
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(ValueError, match="unknown experiment id"):
+        reproduce(["rc-z"])
+    with pytest.raises(ValueError, match="unknown backend"):
+        reproduce(["rc-c"], backend="slurm")
