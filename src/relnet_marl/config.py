@@ -94,7 +94,7 @@ class ExplorationConfig:
     """Epsilon of the epsilon-greedy behaviour policy at episode 0."""
     eps_end: float = 0.05
     """Epsilon after annealing (kept for the rest of training)."""
-    anneal_fraction: float = 0.5
+    anneal_fraction: float = 0.3
     """Epsilon falls linearly over this fraction of the episode budget."""
 
 

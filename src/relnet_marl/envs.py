@@ -23,7 +23,7 @@ _OPTIONS: dict[str, Callable[[EnvConfig], dict[str, Any]]] = {
 # Training budgets (episodes per seed) used when the run does not name one: enough for
 # the trainer's defaults to converge on Switch; the paper's budgets for the grid.
 SWITCH_EPISODES = {2: 1500, 3: 4000, 4: 10000}
-GRID_EPISODES = {"rc": 2000, "rc_rm": 25000, "drc_rm": 40000, "rc_bc": 10000}
+GRID_EPISODES = {"rc": 1500, "rc_rm": 25000, "drc_rm": 40000, "rc_bc": 10000}
 
 
 def env_options(config: EnvConfig) -> dict[str, Any]:

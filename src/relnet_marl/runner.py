@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from relnet_marl.aggregators import AGGREGATORS
 from relnet_marl.config import TrainConfig
@@ -267,26 +268,23 @@ class Trainer:
         """Train for the episode budget; write the run directory if ``out_dir``; the summary."""
         writer = RunWriter(Path(out_dir), self) if out_dir is not None else None
         run = self.config.run
-        bar = _progress(self.episodes - self.episode, enabled=progress)
-        test_SA = self.test_episode()
+        bar = tqdm(total=self.episodes - self.episode, disable=not progress, unit="ep")
         while self.episode < self.episodes:
             train_SA, eps, loss_S = self.train_episode()
             last = self.episode == self.episodes
-            tested = self.episode % run.test_every == 0 or last
-            if tested:
+            test_SA = None
+            if self.episode % run.test_every == 0 or last:
                 test_SA = self.test_episode()
-                bar.set_postfix_str(
-                    " ".join(
-                        f"{a}={v:.2f}" for a, v in zip(self.agents, test_SA.mean(0), strict=True)
-                    )
-                )
+                means = zip(self.agents, test_SA.mean(0), strict=True)
+                bar.set_postfix_str("test " + " ".join(f"{a}={v:.2f}" for a, v in means))
             bar.update(1)
             if writer is not None:
-                writer.log(self.episode, train_SA, test_SA if tested else None, eps, loss_S)
+                writer.log(self.episode, train_SA, test_SA, eps, loss_S)
                 if self.episode % run.checkpoint_every == 0 or last:
                     writer.checkpoint()
         bar.close()
-        summary = self.summary(test_SA)
+        # The policy is greedy and the world deterministic: this repeats the last test.
+        summary = self.summary(self.test_episode())
         if writer is not None:
             writer.finish(summary)
         return summary
@@ -331,12 +329,6 @@ class Trainer:
         trainer.learner.load_state_dict(state["learner"])
         trainer.episode = state["episode"]
         return trainer
-
-
-def _progress(total: int, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, disable=not enabled, unit="ep", dynamic_ncols=True)
 
 
 def write_atomic(path: Path, data: bytes) -> None:
