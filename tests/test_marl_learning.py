@@ -44,3 +44,34 @@ def test_ravdn_on_rc_the_graph_decides_who_consumes(graph: str, expected: dict) 
     for agent, value in expected.items():
         assert summary["final"][agent]["per_seed"] == [value] * 5, summary["final"]
         assert summary["final"][agent]["ci95"] == 0.0
+
+
+# Switch with every agent seeing all positions (ma-gym's v1) and target copies every 20
+# episodes: with own-position observations and the paper's 200-episode copies, red's
+# waiting for blue is learnt far more slowly than a test can afford (see the README).
+SWITCH_RECIPE = {
+    "env.full_observable": True,
+    "learner.target_every": 20,
+    "run.episodes": 3000,
+    "run.seeds": "0,1,2,3",
+}
+
+
+@pytest.mark.parametrize(
+    ("graph", "first", "expected"),
+    [("b", "blue", {"red": 3.8, "blue": 4.4}), ("c", "red", {"red": 4.4, "blue": 3.9})],
+)
+def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
+    graph: str, first: str, expected: dict
+) -> None:
+    """Graph (b) makes blue cross first, (c) red, in every seed, as the solver's optimum says.
+
+    The agent that crosses first gets exactly 4.4 (6 steps, then the goal); the other one
+    reaches the optimum's return or misses it by at most one step (0.1).
+    """
+    trainer, summary = _train(graph, **SWITCH_RECIPE)
+    assert _optimum(trainer) == expected
+    final = summary["final"]
+    assert final[first]["per_seed"] == pytest.approx([4.4] * 4), final
+    for agent, value in expected.items():
+        assert all(value - 0.1 - 1e-6 <= v <= value + 1e-6 for v in final[agent]["per_seed"]), final

@@ -20,9 +20,12 @@ _OPTIONS: dict[str, Callable[[EnvConfig], dict[str, Any]]] = {
     "resource_grid": lambda c: {"scenario": c.scenario or "rc", "clock": c.clock},
 }
 
-# Training budgets (episodes per seed) used when the run does not name one: enough for
-# the trainer's defaults to converge on Switch; the paper's budgets for the grid.
-SWITCH_EPISODES = {2: 1500, 3: 4000, 4: 10000}
+# Training budgets (episodes per seed) used when the run does not name one. Measured:
+# RC converges in every seed by ~800 episodes with the defaults; Switch-2 by ~2700 with
+# full observability and target copies every 20 episodes (tests/test_marl_learning.py),
+# slower with the paper's 200. The other grid budgets are the paper's; Switch-3/4 are
+# the paper's frozen-RA-VDN length, not measured here.
+SWITCH_EPISODES = {2: 3000, 3: 10000, 4: 10000}
 GRID_EPISODES = {"rc": 1500, "rc_rm": 25000, "drc_rm": 40000, "rc_bc": 10000}
 
 

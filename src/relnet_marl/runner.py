@@ -164,23 +164,10 @@ class Trainer:
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, D, config.mixer, init))
         aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
         self.learner = Learner(net, mixer, aggregator, config.learner)
-        self.replay = Replay(
-            S,
-            config.replay.capacity,
-            {
-                "obs": ((A, n_obs), torch.float32),
-                "next_obs": ((A, n_obs), torch.float32),
-                "next_mask": ((A, K), torch.bool),
-                "alive": ((A,), torch.bool),
-                "next_alive": ((A,), torch.bool),
-                "state": ((D,), torch.float32),
-                "next_state": ((D,), torch.float32),
-                "action": ((A,), torch.long),
-                "reward": ((A,), torch.float32),
-            },
-        )
-        self._explore_rngs = [np.random.default_rng([seed, _EXPLORE]) for seed in self.seeds]
         self._buf = _EpisodeBuffers.allocate(S, T, A, n_obs, K, D)
+        fields = {k: (tuple(v.shape[2:]), v.dtype) for k, v in self._buf.transitions().items()}
+        self.replay = Replay(S, config.replay.capacity, fields)
+        self._explore_rngs = [np.random.default_rng([seed, _EXPLORE]) for seed in self.seeds]
         self.episode = 0
 
     def epsilon(self, episode: int) -> float:
