@@ -79,6 +79,10 @@ def test_solve_prints_the_optimum_as_json(capsys) -> None:
     assert json.loads(capsys.readouterr().out)["outcomes"] == [
         {"red": 3.2, "blue": 3.8, "green": 4.4}
     ]
+    argv = ["solve", "--env", "resource_grid", "--scenario", "rc", "--graph", "b", "--json"]
+    assert main(argv) == 0
+    assert json.loads(capsys.readouterr().out)["outcomes"] == [{"red": -4.0, "blue": 7.0}]
+    _one_line_error(capsys, ["solve", "--env", "resource_grid", "--scenario", "zz"], "zz")
 
 
 def test_train_writes_a_run_that_eval_reads(capsys, tmp_path) -> None:
