@@ -83,3 +83,45 @@ def test_invariant_check_catches_a_broken_world() -> None:
     env._cells[1] = env._cells[0]  # put blue on top of red
     with pytest.raises(AssertionError, match="agents overlap"):
         check_step(env, rew, term, infos)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    layout=st.one_of(
+        st.lists(st.text(alphabet=".#RBGY*rbgyxX \t", max_size=6), max_size=6),
+        st.text(max_size=10),
+        st.none(),
+        st.integers(),
+    ),
+    battery=st.one_of(
+        st.none(),
+        st.integers(),
+        st.lists(st.integers(), max_size=2),
+        st.dictionaries(
+            st.sampled_from(["red", "blue", "green", "purple"]),
+            st.one_of(st.integers(-2, 5), st.floats(), st.text(max_size=2)),
+        ),
+    ),
+    vertical=st.one_of(
+        st.lists(st.sampled_from(["red", "blue", "cyan"]), max_size=2),
+        st.integers(),
+        st.sampled_from(["red", "blue"]),
+    ),
+    max_steps=st.one_of(st.integers(-1, 30), st.floats(allow_nan=True)),
+)
+def test_layout_parser_fuzz(layout, battery, vertical, max_steps) -> None:
+    """Any input either builds a world that steps, or raises one ValueError naming the problem."""
+    try:
+        env = resource_grid_v0.parallel_env(
+            layout=layout, battery=battery, vertical_only=vertical, max_steps=max_steps
+        )
+    except ValueError as exc:
+        message = str(exc)
+    else:
+        message = None
+    if message is not None:
+        assert message
+        assert "\n" not in message
+        return
+    env.reset()
+    env.step(dict.fromkeys(env.agents, 4))

@@ -59,7 +59,11 @@ class GridConfig:
         clock: bool = False,
     ) -> GridConfig:
         """Parse and check; every problem is a ``ValueError`` that names it."""
-        if isinstance(layout, str) or not layout or not all(isinstance(r, str) for r in layout):
+        if (
+            not isinstance(layout, list | tuple)
+            or not layout
+            or not all(isinstance(r, str) for r in layout)
+        ):
             raise ValueError("layout must be a non-empty list of strings (one per grid row)")
         rows = tuple(layout)
         if len({len(r) for r in rows}) != 1 or not rows[0]:
@@ -95,6 +99,8 @@ class GridConfig:
                     f"resource at {res.cell} is dedicated to {res.owner!r}, "
                     f"who is not in the layout (agents: {list(agents)})"
                 )
+        if battery is not None and not isinstance(battery, Mapping):
+            raise ValueError(f"battery must map agent names to budgets, got {battery!r}")
         battery = dict(battery or {})
         for name, budget in battery.items():
             if name not in agents:
@@ -103,7 +109,11 @@ class GridConfig:
                 raise ValueError(
                     f"battery of {name!r} must be a non-negative integer, got {budget!r}"
                 )
-        vertical = set(vertical_only) if not isinstance(vertical_only, str) else {vertical_only}
+        if isinstance(vertical_only, str):
+            vertical_only = (vertical_only,)
+        if not isinstance(vertical_only, Iterable):
+            raise ValueError(f"vertical_only must be a list of agent names, got {vertical_only!r}")
+        vertical = set(vertical_only)
         for name in vertical:
             if name not in agents:
                 raise ValueError(
