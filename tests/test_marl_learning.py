@@ -1,60 +1,77 @@
 """Learning outcomes: RA-VDN's graph decides the team behaviour, as the exact solver says.
 
-These train real populations (one batched run per graph), so they are the slowest tests
-of the trainer; each seed must reach the optimum the graph implies.
+These train real populations, so they are the slowest tests of the trainer. The four
+runs (two worlds x two graphs) are independent processes, two at a time: one per core.
 """
 
 from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import pytest
 
 from relnet_envs.solver import solve
 from relnet_marl.config import TrainConfig
+from relnet_marl.envs import make_core
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.runner import Trainer
 
+RC = {"env.name": "resource_grid", "env.scenario": "rc", "run.seeds": "0,1,2,3,4"}
+RC_EPISODES = 1200
+# Switch with every agent seeing all positions (ma-gym's v1) and target copies every 20
+# episodes: with own-position observations and the paper's 200-episode copies, red's
+# waiting for blue is learnt far more slowly than a test can afford.
+SWITCH = {"env.full_observable": True, "learner.target_every": 20, "run.seeds": "0,1,2,3"}
+SWITCH_EPISODES = 3000
 
-def _train(graph: str, **settings: object) -> tuple[Trainer, dict]:
+RUNS = {  # the long ones first, so both cores stay busy
+    ("switch", "b"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "b"},
+    ("switch", "c"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "c"},
+    ("rc", "b"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "b"},
+    ("rc", "c"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "c"},
+}
+
+
+def _config(settings: dict) -> TrainConfig:
     config = TrainConfig()
-    config.set("reward.graph", graph)
     for key, value in settings.items():
         config.set(key, value)
-    trainer = Trainer(config)
-    return trainer, trainer.train()
+    return config
 
 
-def _optimum(trainer: Trainer) -> dict[str, float]:
-    weights = resolve_graph(trainer.config.reward.graph).for_agents(trainer.agents).weights()
-    (outcome,) = solve(trainer.core, weights, gamma=trainer.config.learner.gamma).outcomes
+def _train(settings: dict) -> dict:
+    return Trainer(_config(settings)).train()
+
+
+def _optimum(settings: dict) -> dict[str, float]:
+    config = _config(settings)
+    core = make_core(config.env)
+    weights = resolve_graph(config.reward.graph).for_agents(core.agents).weights()
+    (outcome,) = solve(core, weights, gamma=config.learner.gamma).outcomes
     return outcome
+
+
+@pytest.fixture(scope="module")
+def finals() -> dict[tuple[str, str], dict]:
+    """The final greedy rewards of every run: ``{(world, graph): summary["final"]}``."""
+    pool = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+    with pool:
+        futures = {key: pool.submit(_train, settings) for key, settings in RUNS.items()}
+        return {key: future.result()["final"] for key, future in futures.items()}
 
 
 @pytest.mark.parametrize(
     ("graph", "expected"),
     [("b", {"red": -4.0, "blue": 7.0}), ("c", {"red": 9.0, "blue": -2.0})],
 )
-def test_ravdn_on_rc_the_graph_decides_who_consumes(graph: str, expected: dict) -> None:
+def test_ravdn_on_rc_the_graph_decides_who_consumes(finals, graph: str, expected: dict) -> None:
     """Graph (b): red cares about blue and leaves the resource to it; (c): red consumes."""
-    trainer, summary = _train(
-        graph,
-        **{"env.name": "resource_grid", "env.scenario": "rc", "run.seeds": "0,1,2,3,4"},
-        **{"run.episodes": 1200},
-    )
-    assert _optimum(trainer) == expected  # the paper's Table I entries
+    assert _optimum(RUNS["rc", graph]) == expected  # the paper's Table I entries
+    final = finals["rc", graph]
     for agent, value in expected.items():
-        assert summary["final"][agent]["per_seed"] == [value] * 5, summary["final"]
-        assert summary["final"][agent]["ci95"] == 0.0
-
-
-# Switch with every agent seeing all positions (ma-gym's v1) and target copies every 20
-# episodes: with own-position observations and the paper's 200-episode copies, red's
-# waiting for blue is learnt far more slowly than a test can afford (see the README).
-SWITCH_RECIPE = {
-    "env.full_observable": True,
-    "learner.target_every": 20,
-    "run.episodes": 3000,
-    "run.seeds": "0,1,2,3",
-}
+        assert final[agent]["per_seed"] == [value] * 5, final
+        assert final[agent]["ci95"] == 0.0
 
 
 @pytest.mark.parametrize(
@@ -62,16 +79,15 @@ SWITCH_RECIPE = {
     [("b", "blue", {"red": 3.8, "blue": 4.4}), ("c", "red", {"red": 4.4, "blue": 3.9})],
 )
 def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
-    graph: str, first: str, expected: dict
+    finals, graph: str, first: str, expected: dict
 ) -> None:
     """Graph (b) makes blue cross first, (c) red, in every seed, as the solver's optimum says.
 
     The agent that crosses first gets exactly 4.4 (6 steps, then the goal); the other one
     reaches the optimum's return or misses it by at most one step (0.1).
     """
-    trainer, summary = _train(graph, **SWITCH_RECIPE)
-    assert _optimum(trainer) == expected
-    final = summary["final"]
+    assert _optimum(RUNS["switch", graph]) == expected
+    final = finals["switch", graph]
     assert final[first]["per_seed"] == pytest.approx([4.4] * 4), final
     for agent, value in expected.items():
         assert all(value - 0.1 - 1e-6 <= v <= value + 1e-6 for v in final[agent]["per_seed"]), final
