@@ -86,7 +86,8 @@ class RelationalGraph:
 
     def to_dict(self) -> dict:
         """The file format (``load_graph`` reads it back)."""
-        return {"agents": list(self.agents), "edges": [list(e) for e in self.edges]}
+        data = {"agents": list(self.agents), "edges": [list(e) for e in self.edges]}
+        return data | ({"name": self.name} if self.name else {})
 
     @classmethod
     def from_dict(cls, data: object, name: str = "") -> RelationalGraph:

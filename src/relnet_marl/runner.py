@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import io
 import json
 import os
 from collections.abc import Sequence
@@ -332,9 +333,7 @@ class RunWriter:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.dir, self.trainer = out_dir, trainer
         write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
-        write_atomic(
-            out_dir / "graph.json", _json(trainer.graph.to_dict() | {"name": trainer.graph.name})
-        )
+        write_atomic(out_dir / "graph.json", _json(trainer.graph.to_dict()))
         agents = trainer.agents
         header = ["episode", *(f"train_{a}" for a in agents), *(f"test_{a}" for a in agents)]
         self._files = [
@@ -382,9 +381,9 @@ class RunWriter:
         """Save the networks and optimiser state atomically (``checkpoint.pt``)."""
         for f in self._files:
             f.flush()
-        tmp = self.dir / ".checkpoint.pt.tmp"
-        torch.save(self.trainer.checkpoint_state(), tmp)
-        os.replace(tmp, self.dir / "checkpoint.pt")
+        buffer = io.BytesIO()
+        torch.save(self.trainer.checkpoint_state(), buffer)
+        write_atomic(self.dir / "checkpoint.pt", buffer.getvalue())
 
     def finish(self, summary: dict[str, Any]) -> None:
         for f in self._files:
