@@ -105,3 +105,19 @@ def test_bad_arguments() -> None:
         reproduce(["rc-z"])
     with pytest.raises(ValueError, match="unknown backend"):
         reproduce(["rc-c"], backend="slurm")
+
+
+def test_cli_reproduce_and_report(local_run: Path, tmp_path: Path, capsys) -> None:
+    from relnet_marl.cli import main
+
+    assert main(["reproduce", "--list"]) == 0
+    assert "switch4-i-frozen" in capsys.readouterr().out
+    assert main(["reproduce", "rc-zz"]) == 2
+    assert "unknown experiment id(s) ['rc-zz']" in capsys.readouterr().err
+    assert main(["reproduce", "rc-c", "--episodes", "0"]) == 2
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 2
+    assert "holds no runs/" in err
+    assert main(["report", str(local_run)]) == 0
+    assert "## Table I: grid world" in capsys.readouterr().out

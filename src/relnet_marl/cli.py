@@ -1,6 +1,7 @@
 """``relnet``: train, evaluate and inspect relationship-aware value factorisation.
 
-Subcommands: ``train``, ``eval``, ``graphs list|show``, ``solve``. Bad input ends the
+Subcommands: ``train``, ``eval``, ``graphs list|show``, ``solve``, ``reproduce``,
+``report``. Bad input ends the
 program with one line on stderr naming the problem and exit status 2 (no traceback).
 """
 
@@ -98,6 +99,18 @@ def _build_parser() -> argparse.ArgumentParser:
     group.add_argument("--graph", metavar="NAME|FILE", help="take the weights from a graph")
     solve.add_argument("--gamma", type=float, default=0.99)
     solve.add_argument("--json", action="store_true", help="print JSON")
+
+    rep = sub.add_parser("reproduce", help="run the paper's experiments, then write the report")
+    rep.add_argument("ids", nargs="*", metavar="ID", help="experiment ids (default: all)")
+    rep.add_argument("--seeds", default="10", help="N (seeds 0..N-1) or a comma list")
+    rep.add_argument("--out", default="results/paper", help="output directory")
+    rep.add_argument("--backend", default="local", help="local (default) or ray")
+    rep.add_argument("--address", help="ray: address of a running cluster to join")
+    rep.add_argument("--episodes", type=int, help="override every budget (previews, smoke tests)")
+    rep.add_argument("--list", action="store_true", help="list the experiments and exit")
+
+    report = sub.add_parser("report", help="rebuild tables and figures from finished runs")
+    report.add_argument("dirs", nargs="+", metavar="DIR", help="reproduce output directories")
     return parser
 
 
@@ -210,7 +223,51 @@ def _cmd_solve(args: argparse.Namespace) -> None:
         print("  " + " ".join(f"{a}={v:.2f}" for a, v in outcome.items()))
 
 
-COMMANDS = {"train": _cmd_train, "eval": _cmd_eval, "graphs": _cmd_graphs, "solve": _cmd_solve}
+def _cmd_reproduce(args: argparse.Namespace) -> None:
+    from relnet_marl.experiments import EXPERIMENTS
+    from relnet_marl.reproduce import reproduce
+
+    if args.list:
+        for exp in EXPERIMENTS.values():
+            where = exp.scenario or f"{exp.n_agents} agents"
+            freeze = f", freeze {','.join(exp.freeze)}" if exp.freeze else ""
+            print(f"{exp.id:18} {exp.env} {where}, graph {exp.graph}, {exp.episodes} ep{freeze}")
+        return
+    if args.episodes is not None and args.episodes < 1:
+        raise UsageError(f"--episodes must be positive, got {args.episodes}")
+    seeds = [int(s) for s in _seeds(args.seeds).split(",")]
+    outcomes = reproduce(
+        args.ids,
+        seeds,
+        args.out,
+        backend=args.backend,
+        address=args.address,
+        episodes=args.episodes,
+    )
+    print((Path(args.out) / "results.md").read_text())
+    failed = [o for o in outcomes if o.status == "failed"]
+    for o in failed:
+        print(f"relnet: experiment {o.id} failed: {o.error}", file=sys.stderr)
+
+
+def _cmd_report(args: argparse.Namespace) -> None:
+    from relnet_marl.report import build_report
+
+    for directory in args.dirs:
+        if not (Path(directory) / "runs").is_dir():
+            raise UsageError(f"{directory!r} holds no runs/ (not a reproduce output directory)")
+        build_report(Path(directory))
+        print((Path(directory) / "results.md").read_text())
+
+
+COMMANDS = {
+    "train": _cmd_train,
+    "eval": _cmd_eval,
+    "graphs": _cmd_graphs,
+    "solve": _cmd_solve,
+    "reproduce": _cmd_reproduce,
+    "report": _cmd_report,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
