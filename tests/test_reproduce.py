@@ -29,6 +29,11 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert EXPERIMENTS["rc_bc-b"].episodes == 10_000
     assert EXPERIMENTS["switch4-i-frozen"].freeze == ("yellow@1000",)
     assert EXPERIMENTS["switch4-i-frozen"].episodes == 10_000
+    switch = EXPERIMENTS["switch3-g"].config(seeds=(0, 1))
+    assert switch.env.full_observable
+    assert switch.learner.target_every == 20
+    assert switch.run.seeds == (0, 1)
+    assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,18 @@ and a freeze schedule. ``x-vdn`` is VDN (graph a, d or h: self-loops only); the
 letter is the graph preset (``relnet graphs show b``). The paper's budgets are used
 where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
 elsewhere the trainer's default budget for that world.
+
+Switch experiments deviate from the paper's stated settings in two measured ways
+(``SWITCH_SETTINGS``): agents observe every agent's position (ma-gym's v1), and
+targets are copied every 20 episodes. With own-position observations and a copy
+every 200 episodes, RA-VDN (b) on Switch-2 learnt nothing in 1800 episodes; with
+these two changes every seed reached the optimum by episode 2700.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from relnet_marl.config import TrainConfig
 from relnet_marl.envs import GRID_EPISODES, SWITCH_EPISODES
@@ -29,6 +36,8 @@ class Experiment:
     freeze: tuple[str, ...] = ()
     paper: dict[str, tuple[float, float]] = field(default_factory=dict)
     """The paper's (mean, 95% CI half-width) per agent."""
+    settings: dict[str, Any] = field(default_factory=dict)
+    """Config keys (``section.name``) that differ from the trainer's defaults."""
 
     @property
     def is_vdn(self) -> bool:
@@ -46,6 +55,8 @@ class Experiment:
         cfg.run.freeze = self.freeze
         cfg.run.seeds = seeds
         cfg.run.tensorboard = False
+        for key, value in self.settings.items():
+            cfg.set(key, value)
         return cfg
 
 
@@ -62,6 +73,9 @@ def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, flo
     )
 
 
+SWITCH_SETTINGS = {"env.full_observable": True, "learner.target_every": 20}
+
+
 def _switch(id_: str, graph: str, *paper: tuple[float, float], **kw: object) -> Experiment:
     n = len(paper)
     agents = ("red", "blue", "green", "yellow")[:n]
@@ -73,6 +87,7 @@ def _switch(id_: str, graph: str, *paper: tuple[float, float], **kw: object) -> 
         graph=graph,
         episodes=int(kw.pop("episodes", SWITCH_EPISODES[n])),
         paper=dict(zip(agents, paper, strict=True)),
+        settings=SWITCH_SETTINGS,
         **kw,  # type: ignore[arg-type]
     )
 
