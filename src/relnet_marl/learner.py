@@ -3,7 +3,8 @@
 The loss of the population is the sum over seeds of each seed's mean squared TD error.
 Seeds share no parameters, so each seed's gradient is exactly its own loss's gradient;
 and Adam is elementwise, so one ``torch.optim.Adam`` over the stacked ``(S, ...)``
-parameters is exactly S independent Adam optimisers (each seed its own moments).
+parameters (the agent networks' flat buffer and the mixer's) is exactly S independent
+Adam optimisers (each seed its own moments).
 """
 
 from __future__ import annotations
@@ -40,20 +41,29 @@ def greedy_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
 
 
 class Learner:
-    """Online and target networks (agents and mixer) and their optimiser."""
+    """Online and target networks (agents and mixer) and their optimiser.
+
+    The agent networks' gradient is computed by hand (``AgentNetworks.backward``) into
+    one flat buffer; autograd only runs through the mixer and the loss, from the chosen
+    Q-values ``q_SBA`` on, so any ``nn.Module`` mixer keeps working unchanged. One fused
+    ``torch.optim.Adam`` step then updates the flat agent parameters and the mixer's.
+    """
 
     def __init__(
         self, net: AgentNetworks, mixer: nn.Module, aggregator: Aggregator, config: LearnerConfig
     ) -> None:
         self.net, self.mixer, self.aggregator, self.config = net, mixer, aggregator, config
-        self.target_net = copy.deepcopy(net)
+        self.target_net = net.clone()
         self.target_mixer = copy.deepcopy(mixer)
-        for p in (*self.target_net.parameters(), *self.target_mixer.parameters()):
+        for p in self.target_mixer.parameters():
             p.requires_grad_(False)
-        self.params = [*net.parameters(), *mixer.parameters()]
-        self.optimizer = torch.optim.Adam(self.params, lr=config.lr, fused=True)
+        self.mixer_params = list(mixer.parameters())
+        self.net.flat_P.grad = torch.zeros_like(self.net.flat_P)
+        self.optimizer = torch.optim.Adam(
+            [self.net.flat_P, *self.mixer_params], lr=config.lr, fused=True
+        )
         self.frozen_agents: list[int] = []
-        self._frozen: tuple[torch.Tensor, list[torch.Tensor]] | None = None
+        self._frozen: tuple[torch.Tensor, torch.Tensor] | None = None
 
     def td_target(self, batch: Batch) -> torch.Tensor:
         """``y_SBH = r_H + gamma * alive'_H * Q_tot^target(s', argmax)``: the one TD target.
@@ -69,30 +79,44 @@ class Learner:
             reward_SBH, alive_SBH = self.mixer.reduce(self.aggregator(batch["reward"]), alive_next)
             return reward_SBH + self.config.gamma * alive_SBH * q_tot_next_SBH
 
-    def loss(self, batch: Batch) -> torch.Tensor:
-        """Each seed's mean squared TD error, ``loss_S``."""
-        q_SBA = chosen_q(self.net, batch["obs"], batch["action"])
+    def _mixed_loss(self, q_SBA: torch.Tensor, batch: Batch) -> torch.Tensor:
+        """``loss_S`` from the chosen Q-values (through the mixer, with autograd if needed)."""
         q_tot_SBH = self.mixer(q_SBA, batch["alive"], batch["state"])
         target_SBH = self.td_target(batch)
         assert q_tot_SBH.shape == target_SBH.shape, (q_tot_SBH.shape, target_SBH.shape)
         return (q_tot_SBH - target_SBH).square().mean(dim=(1, 2))
 
+    def loss(self, batch: Batch) -> torch.Tensor:
+        """Each seed's mean squared TD error, ``loss_S``."""
+        return self._mixed_loss(chosen_q(self.net, batch["obs"], batch["action"]), batch)
+
     def update(self, batch: Batch) -> torch.Tensor:
-        """One gradient step for every seed; returns the detached ``loss_S``."""
-        loss_S = self.loss(batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss_S.sum().backward()
+        """One gradient step for every seed; returns the detached ``loss_S``.
+
+        The population loss is ``loss_S.sum()``: seed s's parameters get exactly the
+        gradient of its own ``loss_S[s]``.
+        """
+        action_SAB1 = batch["action"].transpose(1, 2).unsqueeze(3)
+        q_SABK, inputs = self.net.forward_with_inputs(batch["obs"].transpose(1, 2))
+        q_SBA = q_SABK.gather(3, action_SAB1).squeeze(3).transpose(1, 2).requires_grad_()
+        with torch.enable_grad():
+            loss_S = self._mixed_loss(q_SBA, batch)
+            dq_SBA, *mixer_grads = torch.autograd.grad(loss_S.sum(), [q_SBA, *self.mixer_params])
+        dq_SABK = torch.zeros_like(q_SABK).scatter_(
+            3, action_SAB1, dq_SBA.transpose(1, 2)[..., None]
+        )
+        self.net.backward(inputs, dq_SABK, self.net.flat_P.grad)
+        for p, g in zip(self.mixer_params, mixer_grads, strict=True):
+            p.grad = g
         self.optimizer.step()
         if self._frozen is not None:
-            mask, snapshot = self._frozen
-            with torch.no_grad():
-                for p, old in zip(self.net.parameters(), snapshot, strict=True):
-                    p.copy_(torch.where(mask, old, p))
+            mask_P, snapshot_P = self._frozen
+            torch.where(mask_P, snapshot_P, self.net.flat_P, out=self.net.flat_P)
         return loss_S.detach()
 
     def sync_target(self) -> None:
         """Copy the online networks into the target networks."""
-        self.target_net.load_state_dict(self.net.state_dict())
+        self.target_net.flat_P.copy_(self.net.flat_P)
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
     def freeze(self, agents: Sequence[int]) -> None:
@@ -102,8 +126,7 @@ class Learner:
         slices are instead restored after every step from a snapshot taken now.
         """
         self.frozen_agents = sorted({*self.frozen_agents, *agents})
-        mask = self.net.agent_mask(self.frozen_agents)
-        self._frozen = (mask, [p.detach().clone() for p in self.net.parameters()])
+        self._frozen = (self.net.agent_mask(self.frozen_agents), self.net.flat_P.clone())
 
     def state_dict(self) -> dict[str, Any]:
         return {

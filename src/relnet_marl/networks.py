@@ -9,6 +9,7 @@ which is what makes a population of 10 seeds nearly as cheap as one.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections.abc import Sequence
@@ -61,10 +62,17 @@ def stacked_linear(
 
 
 class AgentNetworks(nn.Module):
-    """Q-value MLPs for S seeds x A agents: ``obs_SABO -> q_SABK``.
+    """Q-value MLPs for S seeds x A agents: ``obs_SABO -> q_SABK``, with a hand-written backward.
 
     With ``shared=True`` all agents of a seed use one network (G = 1) and a one-hot
     agent id is appended to each observation, so the agents can still act differently.
+
+    All parameters are views of one flat buffer ``flat_P`` (P = number of parameters),
+    so that the optimiser updates the whole population in one fused call over a single
+    tensor, and freezing or copying to a target network is one operation. The
+    parameters do not require grad: autograd's per-op bookkeeping costs more than the
+    arithmetic at these sizes, so ``backward`` computes the gradient by hand (the layers
+    are ``baddbmm`` + ReLU: a few ``bmm`` s) into a flat gradient laid out like ``flat_P``.
     """
 
     def __init__(
@@ -79,14 +87,50 @@ class AgentNetworks(nn.Module):
         super().__init__()
         self.n_seeds, self.n_agents, self.obs_dim = len(generators), n_agents, obs_dim
         self.n_actions, self.shared = n_actions, shared
-        groups = 1 if shared else n_agents
+        self.groups = 1 if shared else n_agents
         widths = [obs_dim + (n_agents if shared else 0), *hidden, n_actions]
+        self.widths = tuple(widths)
         self.layers = nn.ModuleList(
-            StackedLinear(groups, i, o, generators) for i, o in itertools.pairwise(widths)
+            StackedLinear(self.groups, i, o, generators) for i, o in itertools.pairwise(widths)
         )
         self.register_buffer("agent_id_AA", torch.eye(n_agents), persistent=False)
+        self._flatten()
 
-    def forward(self, obs_SABO: torch.Tensor) -> torch.Tensor:
+    def _flatten(self) -> None:
+        """Move every parameter into one new flat buffer and make the parameters its views."""
+        params = list(self.parameters())
+        self.flat_P = torch.cat([p.detach().reshape(-1) for p in params])
+        for p, view in zip(params, self.views(self.flat_P), strict=True):
+            p.data = view.view(p.shape)
+            p.requires_grad_(False)
+        self._wb = self.views(self.flat_P)
+
+    def views(self, flat_P: torch.Tensor) -> list[torch.Tensor]:
+        """``flat_P`` (or a gradient laid out like it) cut into per-layer tensors:
+        weight ``(S*G, in, out)``, bias ``(S*G, 1, out)``, alternating, in layer order."""
+        assert flat_P.shape == (self.n_params,), (tuple(flat_P.shape), self.n_params)
+        SG, out, offset = self.n_seeds * self.groups, [], 0
+        for n_in, n_out in itertools.pairwise(self.widths):
+            for shape in ((SG, n_in, n_out), (SG, 1, n_out)):
+                size = math.prod(shape)
+                out.append(flat_P[offset : offset + size].view(shape))
+                offset += size
+        return out
+
+    @property
+    def n_params(self) -> int:
+        SG = self.n_seeds * self.groups
+        return sum(SG * (i + 1) * o for i, o in itertools.pairwise(self.widths))
+
+    def clone(self) -> AgentNetworks:
+        """An independent copy with its own flat buffer (a plain deepcopy would clone each
+        parameter separately and lose the flat layout)."""
+        other = copy.deepcopy(self)
+        other._flatten()
+        return other
+
+    def _inputs(self, obs_SABO: torch.Tensor) -> torch.Tensor:
+        """The first layer's input ``x_GNI`` with G = S * groups, N = (A if shared) * B."""
         S, A, B, n_obs = obs_SABO.shape
         assert (self.n_seeds, self.n_agents, self.obs_dim) == (S, A, n_obs), (
             tuple(obs_SABO.shape),
@@ -94,23 +138,57 @@ class AgentNetworks(nn.Module):
         )
         if self.shared:
             ids_SABA = self.agent_id_AA.view(1, A, 1, A).expand(S, A, B, A)
-            x = torch.cat([obs_SABO, ids_SABA], dim=3).reshape(S, 1, A * B, n_obs + A)
-        else:
-            x = obs_SABO
-        last = len(self.layers) - 1
-        for i, layer in enumerate(self.layers):  # module calls skipped: this is the hot path
-            x = stacked_linear(x, layer.weight, layer.bias)
-            x = x if i == last else torch.relu(x)
-        return x.reshape(S, A, B, self.n_actions)
+            return torch.cat([obs_SABO, ids_SABA], dim=3).view(S, A * B, n_obs + A)
+        return obs_SABO.reshape(S * A, B, n_obs)
+
+    def forward(self, obs_SABO: torch.Tensor) -> torch.Tensor:
+        q_SABK, _ = self.forward_with_inputs(obs_SABO)
+        return q_SABK
+
+    def forward_with_inputs(
+        self, obs_SABO: torch.Tensor
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``q_SABK`` and each layer's input (what ``backward`` needs)."""
+        S, A, B, _ = obs_SABO.shape
+        x = self._inputs(obs_SABO)
+        inputs, wb, last = [], self._wb, len(self.layers) - 1
+        for i in range(len(self.layers)):
+            inputs.append(x)
+            x = torch.baddbmm(wb[2 * i + 1], x, wb[2 * i])
+            if i < last:
+                x = x.relu_()
+        return x.view(S, A, B, self.n_actions), inputs
+
+    def backward(
+        self, inputs: list[torch.Tensor], dq_SABK: torch.Tensor, grad_P: torch.Tensor
+    ) -> None:
+        """Write ``dL/dparams`` into ``grad_P`` (laid out like ``flat_P``) given ``dL/dq``.
+
+        For ``y = x @ W + b``: ``dW = x^T dy``, ``db = sum_N dy``, ``dx = dy W^T``; a ReLU
+        passes ``dx`` where its output (the next layer's input) is positive.
+        """
+        assert dq_SABK.shape[:2] == (self.n_seeds, self.n_agents), tuple(dq_SABK.shape)
+        grads, wb = self.views(grad_P), self._wb
+        dy = dq_SABK.reshape(inputs[-1].shape[0], inputs[-1].shape[1], self.n_actions)
+        for i in range(len(self.layers) - 1, -1, -1):
+            x = inputs[i]
+            torch.bmm(x.transpose(1, 2), dy, out=grads[2 * i])
+            torch.sum(dy, dim=1, keepdim=True, out=grads[2 * i + 1])
+            if i > 0:
+                dx = torch.bmm(dy, wb[2 * i].transpose(1, 2))
+                dy = torch.ops.aten.threshold_backward(dx, x, 0.0)  # ReLU's own backward
 
     def agent_mask(self, agents: Sequence[int]) -> torch.Tensor:
-        """A bool mask, broadcastable to every parameter, selecting the given agents' slices.
+        """A bool mask over ``flat_P`` selecting the given agents' parameters.
 
         Used to freeze agents; impossible with shared parameters, where every agent's
         behaviour lives in the same weights.
         """
         if self.shared:
             raise ValueError("freezing single agents needs per-agent networks (network.shared)")
-        select = torch.zeros(self.n_agents, dtype=torch.bool)
-        select[list(agents)] = True
-        return select.view(1, -1, 1, 1)
+        select_A = torch.zeros(self.n_agents, dtype=torch.bool)
+        select_A[list(agents)] = True
+        mask_P = torch.zeros(self.n_params, dtype=torch.bool)
+        for view in self.views(mask_P):
+            view.view(self.n_seeds, self.n_agents, -1).copy_(select_A.view(1, -1, 1))
+        return mask_P

@@ -56,7 +56,9 @@ class Replay:
         )
         flat = (self._row_S1 + idx_SN).reshape(-1)
         S, N = u_SN.shape
-        return {
-            name: store.view(S * self.capacity, *store.shape[2:])[flat].view(S, N, *store.shape[2:])
+        return {  # index_select: a few times faster than advanced indexing at this size
+            name: torch.index_select(store.view(S * self.capacity, *store.shape[2:]), 0, flat).view(
+                S, N, *store.shape[2:]
+            )
             for name, store in self.data.items()
         }
