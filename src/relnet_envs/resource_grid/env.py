@@ -110,17 +110,15 @@ class ResourceGridEnv(GridParallelEnv):
         self._t = 0
         self._obs = None
 
-    def _allowed(self, i: int, action: int) -> bool:
-        if action == NOOP:
-            return True
-        if self._limited[i] and self._battery[i] <= 0:
-            return False
-        return not (self._vertical[i] and action in (LEFT, RIGHT))
+    def _action_mask(self, i: int) -> np.ndarray:
+        """Agent i's allowed actions now: the one place the scalar env applies the rule."""
+        empty = self._limited[i] and self._battery[i] <= 0
+        return _MASKS[empty, self._vertical[i]]
 
     def _step_world(self, actions: list[int]) -> tuple[list[float], list[bool]]:
         self._t += 1
         n, cells, nxt = self._n, self._cells, self._next
-        act = [a if self._allowed(i, a) else NOOP for i, a in enumerate(actions)]
+        act = [a if self._action_mask(i)[a] else NOOP for i, a in enumerate(actions)]
         for i in range(n):
             if act[i] != NOOP and self._limited[i]:
                 self._battery[i] -= 1
@@ -170,9 +168,7 @@ class ResourceGridEnv(GridParallelEnv):
         return self._obs
 
     def _info(self, agent: str) -> dict:
-        i = self._index[agent]
-        empty = self._limited[i] and self._battery[i] <= 0
-        return {"action_mask": _MASKS[empty, self._vertical[i]]}
+        return {"action_mask": self._action_mask(self._index[agent])}
 
     def core_state(self) -> GridState:
         """The current state as a batch of one, in the vectorised core's terms."""
