@@ -153,3 +153,9 @@ def test_bad_settings_fail_before_training(key: str, value: object, message: str
     config.set(key, value)
     with pytest.raises(ValueError, match=message):
         Trainer(config)
+
+
+def test_denormal_flushing_does_not_leak_out_of_training() -> None:
+    subnormal = torch.tensor(1e-40)
+    Trainer(_config(run__episodes=2)).train()
+    assert (subnormal * 1.0).item() != 0.0  # the process's float semantics are untouched

@@ -10,12 +10,13 @@ the same config and seeds give bit-identical results on CPU.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import importlib.util
 import io
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,23 @@ def seed_generators(seeds: Sequence[int], purpose: int) -> list[torch.Generator]
         state = np.random.SeedSequence([seed, purpose]).generate_state(1, np.uint64)[0]
         gens.append(torch.Generator().manual_seed(int(state)))
     return gens
+
+
+@contextlib.contextmanager
+def flushing_denormals() -> Iterator[None]:
+    """Treat subnormal floats as zero while training, then restore the default (off).
+
+    Adam's second moments of near-zero gradients sink into the subnormal range, where
+    every CPU operation on them is about ten times slower: unchecked, the optimiser step
+    takes most of the update time. Flushing them changes values below 1e-38 only. The
+    flag is per thread and process-wide for it, so it is scoped to the trainer's own
+    calls instead of being left on for whatever runs next in the process.
+    """
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
 
 
 def parse_freeze(
@@ -230,7 +248,8 @@ class Trainer:
 
     def test_episode(self) -> np.ndarray:
         """Greedy returns ``(S, A)`` of every seed's current policy."""
-        returns_SA, _ = self.rollout(0.0, None)
+        with flushing_denormals():
+            returns_SA, _ = self.rollout(0.0, None)
         return returns_SA
 
     def train_episode(self) -> tuple[np.ndarray, float, np.ndarray]:
@@ -240,11 +259,12 @@ class Trainer:
         """
         eps = self.epsilon(self.episode)
         noise_STAK, picks_GSN = self._draw()
-        returns_SA, length_S = self.rollout(eps, noise_STAK)
-        self.replay.add(self._buf.transitions(), length_S)
         loss_S = torch.zeros(len(self.seeds))
-        for u_SN in picks_GSN:
-            loss_S += self.learner.update(self.replay.sample(u_SN))
+        with flushing_denormals():
+            returns_SA, length_S = self.rollout(eps, noise_STAK)
+            self.replay.add(self._buf.transitions(), length_S)
+            for u_SN in picks_GSN:
+                loss_S += self.learner.update(self.replay.sample(u_SN))
         self.episode += 1
         if self.episode % self.config.learner.target_every == 0:
             self.learner.sync_target()
