@@ -159,6 +159,8 @@ def reproduce(
         else:
             shutil.rmtree(runs / exp_id, ignore_errors=True)
             todo.append(exp_id)
+    # Longest first: the last experiment to start then delays the end the least.
+    todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)
     if todo:
         if backend == "local":
             errors = _run_local(todo, seeds, episodes, runs, workers or os.cpu_count() or 1, log)
