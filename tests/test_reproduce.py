@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -126,3 +131,62 @@ def test_cli_reproduce_and_report(local_run: Path, tmp_path: Path, capsys) -> No
     assert "holds no runs/" in err
     assert main(["report", str(local_run)]) == 0
     assert "## Table I: grid world" in capsys.readouterr().out
+
+
+def test_an_interrupted_experiment_resumes_from_its_checkpoint(
+    local_run: Path, tmp_path: Path, monkeypatch
+) -> None:
+    from relnet_marl.reproduce import _config
+    from relnet_marl.runner import RunWriter, Trainer
+
+    log_episode = RunWriter.log
+
+    def log_then_die(self, episode, *rest):
+        log_episode(self, episode, *rest)
+        if episode == 12:
+            self.checkpoint()
+            raise KeyboardInterrupt  # stands for Ctrl-C or a lost machine
+
+    monkeypatch.setattr(RunWriter, "log", log_then_die)
+    run_dir = tmp_path / "runs" / "rc-c"
+    with pytest.raises(KeyboardInterrupt):
+        Trainer(_config("rc-c", TINY["seeds"], TINY["episodes"])).train(run_dir)
+    monkeypatch.undo()
+    messages: list[str] = []
+    outcomes = reproduce(["rc-c"], out=tmp_path, backend="local", log=messages.append, **TINY)
+    assert [o.status for o in outcomes] == ["done"]
+    assert "rc-c: done (resumed from episode 12)" in messages
+    assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]
+    for name in ("summary.json", "metrics_seed0.csv", "metrics_seed1.csv"):
+        assert (run_dir / name).read_bytes() == (local_run / "runs" / "rc-c" / name).read_bytes()
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(c) for c in text.split()]
+
+
+def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -> None:
+    if not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists():
+        pytest.skip("needs /proc/PID/task/PID/children (Linux) to find the workers")
+    cmd = [sys.executable, "-m", "relnet_marl.cli", "reproduce", "rc-c", "switch2-b"]
+    cmd += ["--seeds", "2", "--episodes", str(TINY["episodes"]), "--out", str(tmp_path)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline, victim = time.monotonic() + 300, None
+    while victim is None and proc.poll() is None and time.monotonic() < deadline:
+        if list((tmp_path / "runs").glob("*/config.json")):  # a worker is training
+            for child in _children(proc.pid):
+                cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
+                if b"spawn_main" in cmdline and b"resource_tracker" not in cmdline:
+                    victim = child
+                    break
+        time.sleep(0.01)
+    assert victim is not None, "no worker process found while training"
+    os.kill(victim, signal.SIGKILL)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert "worker process died; resuming from its checkpoint" in err
+    assert _per_seed(tmp_path) == _per_seed(local_run)  # nothing lost, nothing different

@@ -14,7 +14,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
 
-from relnet_marl.config import ConfigError, TrainConfig, describe_keys, load_config_file
+from relnet_marl.config import (
+    ConfigError,
+    TrainConfig,
+    describe_keys,
+    first_difference,
+    load_config_file,
+)
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
 
 
@@ -78,6 +84,11 @@ def _build_parser() -> argparse.ArgumentParser:
         help="override any config key (repeatable), e.g. learner.lr=5e-4",
     )
     train.add_argument("--out", default="runs/latest", help="run directory (default runs/latest)")
+    train.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out from its last checkpoint (same config required)",
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     ev = sub.add_parser("eval", help="greedy episodes from a run directory's checkpoint")
@@ -138,23 +149,51 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
 def _format_final(summary: dict) -> str:
     lines = [f"{'agent':8} {'mean':>8} {'ci95':>7}  per seed"]
     for agent, stats in summary["final"].items():
-        per_seed = " ".join(f"{v:.2f}" for v in stats["per_seed"])
-        lines.append(f"{agent:8} {stats['mean']:8.2f} {stats['ci95']:7.2f}  {per_seed}")
+        per_seed = " ".join("failed" if v is None else f"{v:.2f}" for v in stats["per_seed"])
+        if stats["mean"] is None:  # every seed failed
+            lines.append(f"{agent:8} {'-':>8} {'-':>7}  {per_seed}")
+        else:
+            lines.append(f"{agent:8} {stats['mean']:8.2f} {stats['ci95']:7.2f}  {per_seed}")
     return "\n".join(lines)
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
 
-    trainer = Trainer(_train_config(args))
+    config, out = _train_config(args), Path(args.out)
+    resume = args.resume and (out / "checkpoint.pt").exists()
+    if resume:
+        trainer = Trainer.resume(out)
+        if trainer.config.to_dict() != config.to_dict():
+            key = first_difference(trainer.config.to_dict(), config.to_dict())
+            raise UsageError(f"--resume: this config differs from the run's in {key}")
+        if (out / "summary.json").exists() and trainer.episode == trainer.episodes:
+            print(f"{args.out} is finished; its final greedy rewards:", file=sys.stderr)
+            print(_format_final(json.loads((out / "summary.json").read_text())))
+            return
+    else:
+        if not args.resume and (out / "config.json").exists():
+            raise UsageError(
+                f"{args.out!r} already holds a run: pass --resume to continue it,"
+                " or choose another --out"
+            )
+        trainer = Trainer(config)
+        if args.resume and (out / "config.json").exists():
+            # Killed before its first checkpoint: nothing to continue from, start over.
+            for path in out.glob("metrics_seed*.csv"):
+                path.unlink()
+            (out / "config.json").unlink()
+    state = f"from episode {trainer.episode}" if resume else f"{trainer.episodes} episodes"
     print(
         f"training {trainer.config.mixer.name} on {trainer.config.env.name} with graph "
         f"{trainer.graph.name!r} (weights {trainer.graph.weights().tolist()}), "
-        f"seeds {trainer.seeds}, {trainer.episodes} episodes -> {args.out}",
+        f"seeds {trainer.seeds}, {state} -> {args.out}",
         file=sys.stderr,
     )
-    summary = trainer.train(out_dir=args.out, progress=not args.no_progress)
+    summary = trainer.train(out_dir=out, progress=not args.no_progress, resume=resume)
     print(_format_final(summary))
+    for seed, why in summary["failed"].items():
+        print(f"relnet: seed {seed} failed: {why}", file=sys.stderr)
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:

@@ -235,3 +235,13 @@ def describe_keys() -> str:
             shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
             lines.append(f"  {section}.{f.name} = {shown}\n      {docs.get(f.name, '')}")
     return "\n".join(lines)
+
+
+def first_difference(a: dict[str, Any], b: dict[str, Any]) -> str:
+    """The first ``section.key`` whose value differs between two config dicts."""
+    for section in sorted({*a, *b}):
+        sa, sb = a.get(section, {}), b.get(section, {})
+        for key in sorted({*sa, *sb}):
+            if sa.get(key) != sb.get(key):
+                return f"{section}.{key}: {sa.get(key)!r} vs {sb.get(key)!r}"
+    return "config"

@@ -8,6 +8,7 @@ seeds and sampling a batch for all seeds are each a few tensor operations.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import torch
 
@@ -62,3 +63,26 @@ class Replay:
             )
             for name, store in self.data.items()
         }
+
+    def state_dict(self) -> dict[str, Any]:
+        """Positions and the filled part of every ring (what a bit-identical resume needs)."""
+        filled = int(self.size_S.max())
+        return {
+            "pos_S": self.pos_S.clone(),
+            "size_S": self.size_S.clone(),
+            "data": {name: store[:, :filled].clone() for name, store in self.data.items()},
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        data, C = state["data"], self.capacity
+        if set(data) != set(self.data):
+            raise ValueError(f"replay fields {sorted(data)} do not match {sorted(self.data)}")
+        for name, store in self.data.items():
+            filled = data[name].shape[1]
+            shape = data[name].shape
+            if (shape[0], *shape[2:]) != (store.shape[0], *store.shape[2:]) or filled > C:
+                raise ValueError(f"replay field {name!r} has shape {tuple(data[name].shape)}")
+            store.zero_()
+            store[:, :filled] = data[name]
+        self.pos_S = state["pos_S"].clone()
+        self.size_S = state["size_S"].clone()

@@ -60,7 +60,9 @@ def success_rate(
 ) -> float:
     """Share of seeds whose final greedy outcome is optimal (VDN: optimal collective reward)."""
     agents = list(final)
-    per_seed = np.array([final[a]["per_seed"] for a in agents]).T  # (S, A)
+    per_seed = np.array(  # (S, A); a failed seed (None) is never a success
+        [[np.nan if v is None else v for v in final[a]["per_seed"]] for a in agents], dtype=float
+    ).T
     targets = np.array([[o[a] for a in agents] for o in optima])
     if exp.is_vdn:
         hits = np.abs(per_seed.sum(1)[:, None] - targets.sum(1)[None, :]) < _TOL
@@ -95,7 +97,7 @@ def _cell(result: dict[str, Any], agent: str) -> str:
     paper = result["paper"].get(agent)
     if ours is None:
         return ""
-    text = f"{ours['mean']:.2f} ± {ours['ci95']:.2f}"
+    text = "failed" if ours["mean"] is None else f"{ours['mean']:.2f} ± {ours['ci95']:.2f}"
     if paper is not None:
         text += f" ({paper[0]:.2f} ± {paper[1]:.2f})"
     return text

@@ -2,12 +2,15 @@
 
 Each experiment is one population (all its seeds train together) in
 ``OUT/runs/ID``. A finished run (its ``summary.json`` matches the requested seeds
-and budget) is kept and skipped; anything else is trained from scratch. One
-failing experiment does not stop the others: it is listed in the report.
+and budget) is kept and skipped; an interrupted one resumes from its last
+checkpoint (bit-identical to an uninterrupted run); anything else is trained from
+scratch. One failing experiment does not stop the others: it is listed in the report.
 
 Backends
     ``local`` runs one experiment per process, as many at once as the machine has
-    cores (each trainer uses one thread). ``ray`` makes every experiment a Ray task
+    cores (each trainer uses one thread); if a worker process dies (killed, out of
+    memory), the experiments it took down resume from their checkpoints in fresh
+    workers, up to ``MAX_RETRIES`` times. ``ray`` makes every experiment a Ray task
     (``--address`` joins a running cluster; without it a local Ray instance is
     started); a task trains in its worker's scratch directory and sends the run
     directory's files back, so workers need no shared file system, and a task whose
@@ -23,6 +26,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
@@ -32,7 +36,7 @@ from relnet_marl.report import build_report
 from relnet_marl.runner import Trainer, write_atomic
 
 BACKENDS = ("local", "ray")
-_KEEP = ("config.json", "graph.json", "summary.json")
+MAX_RETRIES = 3
 
 
 @dataclass(frozen=True)
@@ -58,17 +62,38 @@ def _config(exp_id: str, seeds: Sequence[int], episodes: int | None):
     return config
 
 
-def train_files(exp_id: str, seeds: Sequence[int], episodes: int | None) -> dict[str, bytes]:
-    """Train one experiment in a scratch directory; its run directory's files (Ray's task)."""
+def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir: str) -> int:
+    """Train one experiment into its run directory, resuming it if it was interrupted;
+    returns the episode it resumed from (0: trained from scratch)."""
+    config, run_dir = _config(exp_id, seeds, episodes), Path(run_dir)
+    try:
+        saved = json.loads((run_dir / "config.json").read_text())
+        trainer = Trainer.resume(run_dir) if saved == config.to_dict() else None
+    except (OSError, ValueError):  # no run, no checkpoint yet, or an unreadable one
+        trainer = None
+    if trainer is not None:
+        start = trainer.episode
+        trainer.train(run_dir, resume=True)
+        return start
+    shutil.rmtree(run_dir, ignore_errors=True)
+    Trainer(config).train(run_dir)
+    return 0
+
+
+def train_files(
+    exp_id: str, seeds: Sequence[int], episodes: int | None, files: dict[str, bytes]
+) -> dict[str, bytes]:
+    """Ray's task: train (or resume, from ``files``) in a scratch directory; the run's files.
+
+    Workers need no shared file system: the driver sends what it has of the run
+    (so an interrupted experiment resumes on any worker) and writes back what comes.
+    """
     with tempfile.TemporaryDirectory(prefix=f"relnet-{exp_id}-") as tmp:
-        Trainer(_config(exp_id, seeds, episodes)).train(tmp)
-        files = sorted(p for p in Path(tmp).iterdir() if p.is_file())
-        return {p.name: p.read_bytes() for p in files if p.name != "checkpoint.pt"}
-
-
-def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir: str) -> None:
-    """Train one experiment into its run directory (the local backend's task)."""
-    Trainer(_config(exp_id, seeds, episodes)).train(run_dir)
+        run_dir = Path(tmp) / exp_id
+        if files:
+            _write_files(run_dir, files)
+        train_local(exp_id, seeds, episodes, str(run_dir))
+        return {p.name: p.read_bytes() for p in sorted(run_dir.iterdir()) if p.is_file()}
 
 
 def _write_files(run_dir: Path, files: dict[str, bytes]) -> None:
@@ -80,19 +105,33 @@ def _write_files(run_dir: Path, files: dict[str, bytes]) -> None:
 
 def _run_local(todo, seeds, episodes, runs: Path, workers: int, log) -> dict[str, str]:
     errors: dict[str, str] = {}
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = {
-            pool.submit(train_local, exp_id, list(seeds), episodes, str(runs / exp_id)): exp_id
-            for exp_id in todo
-        }
-        for future in as_completed(futures):
-            exp_id = futures[future]
-            try:
-                future.result()
-                log(f"{exp_id}: done")
-            except Exception as exc:  # one failure must not stop the others
-                errors[exp_id] = f"{type(exc).__name__}: {exc}"
-                log(f"{exp_id}: FAILED ({errors[exp_id]})")
+    retries = dict.fromkeys(todo, 0)
+    while todo:
+        # A worker that dies breaks its whole pool: every experiment it took down goes
+        # again in a new pool, resuming from its checkpoint.
+        again = []
+        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+            futures = {
+                pool.submit(train_local, exp_id, list(seeds), episodes, str(runs / exp_id)): exp_id
+                for exp_id in todo
+            }
+            for future in as_completed(futures):
+                exp_id = futures[future]
+                try:
+                    start = future.result()
+                    log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
+                except BrokenProcessPool:
+                    retries[exp_id] += 1
+                    if retries[exp_id] > MAX_RETRIES:
+                        errors[exp_id] = f"worker process died {retries[exp_id]} times"
+                        log(f"{exp_id}: FAILED ({errors[exp_id]})")
+                    else:
+                        again.append(exp_id)
+                        log(f"{exp_id}: worker process died; resuming from its checkpoint")
+                except Exception as exc:  # one failure must not stop the others
+                    errors[exp_id] = f"{type(exc).__name__}: {exc}"
+                    log(f"{exp_id}: FAILED ({errors[exp_id]})")
+        todo = [exp_id for exp_id in todo if exp_id in again]
     return errors
 
 
@@ -108,7 +147,11 @@ def _run_ray(todo, seeds, episodes, runs: Path, address: str | None, log) -> dic
         else:
             ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
     task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(train_files)
-    refs = {task.remote(exp_id, list(seeds), episodes): exp_id for exp_id in todo}
+    refs = {}
+    for exp_id in todo:
+        run_dir = runs / exp_id
+        files = {p.name: p.read_bytes() for p in run_dir.glob("*") if p.is_file()}
+        refs[task.remote(exp_id, list(seeds), episodes, files)] = exp_id
     errors: dict[str, str] = {}
     pending = list(refs)
     while pending:
@@ -157,7 +200,6 @@ def reproduce(
             outcomes.append(Outcome(exp_id, "kept"))
             log(f"{exp_id}: finished earlier, kept")
         else:
-            shutil.rmtree(runs / exp_id, ignore_errors=True)
             todo.append(exp_id)
     # Longest first: the last experiment to start then delays the end the least.
     todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)

@@ -16,6 +16,8 @@ import importlib.util
 import io
 import json
 import os
+import pickle
+import sys
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +28,7 @@ import torch
 from tqdm import tqdm
 
 from relnet_marl.aggregators import AGGREGATORS
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import TrainConfig, first_difference
 from relnet_marl.envs import default_episodes, make_core
 from relnet_marl.graphs import RelationalGraph, resolve_graph, self_loops
 from relnet_marl.learner import Learner
@@ -36,6 +38,8 @@ from relnet_marl.replay import Replay
 from relnet_marl.stats import mean_ci95
 
 _INIT, _EXPLORE = 0, 1  # purposes of the per-seed random streams
+CHECKPOINT_FORMAT = 2
+"""Version of ``checkpoint.pt``'s layout; a checkpoint of another version is refused."""
 
 
 def seed_generators(seeds: Sequence[int], purpose: int) -> list[torch.Generator]:
@@ -188,6 +192,10 @@ class Trainer:
         self.replay = Replay(S, config.replay.capacity, fields)
         self._explore_rngs = [np.random.default_rng([seed, _EXPLORE]) for seed in self.seeds]
         self.episode = 0
+        self.failed: dict[int, str] = {}
+        """Seeds whose loss became NaN or infinite, with why; the others go on."""
+        self.metrics_bytes: list[int] | None = None
+        """Length of each seed's metrics file at the checkpoint this trainer resumed from."""
 
     def epsilon(self, episode: int) -> float:
         """The linear schedule: ``eps_start`` to ``eps_end`` over the annealing episodes."""
@@ -265,6 +273,7 @@ class Trainer:
             self.replay.add(self._buf.transitions(), length_S)
             for u_SN in picks_GSN:
                 loss_S += self.learner.update(self.replay.sample(u_SN))
+        self._check_finite(loss_S)
         self.episode += 1
         if self.episode % self.config.learner.target_every == 0:
             self.learner.sync_target()
@@ -272,9 +281,33 @@ class Trainer:
             self.learner.freeze(self.freeze_at[self.episode])
         return returns_SA, eps, (loss_S / max(1, len(picks_GSN))).numpy()
 
-    def train(self, out_dir: str | Path | None = None, progress: bool = False) -> dict[str, Any]:
-        """Train for the episode budget; write the run directory if ``out_dir``; the summary."""
-        writer = RunWriter(Path(out_dir), self) if out_dir is not None else None
+    def _check_finite(self, loss_S: torch.Tensor) -> None:
+        """Mark seeds whose loss is no longer finite as failed (once, with a message).
+
+        A failed seed's slice of the batched computation keeps running -- seeds share
+        no parameters, optimiser moments or data, so its NaNs cannot reach the others
+        -- but its results are left out of the summary, which names it.
+        """
+        for s in torch.nonzero(~torch.isfinite(loss_S)).flatten().tolist():
+            seed = self.seeds[s]
+            if seed not in self.failed:
+                self.failed[seed] = f"non-finite loss at episode {self.episode + 1}"
+                print(
+                    f"relnet: seed {seed} failed: non-finite loss at episode {self.episode + 1};"
+                    " its training stops, the other seeds go on",
+                    file=sys.stderr,
+                )
+
+    def train(
+        self, out_dir: str | Path | None = None, progress: bool = False, resume: bool = False
+    ) -> dict[str, Any]:
+        """Train for the episode budget; write the run directory if ``out_dir``; the summary.
+
+        ``resume`` continues the run in ``out_dir`` (this trainer must come from
+        ``Trainer.resume``): its metrics are cut back to the checkpoint and appended to.
+        Without it, a directory that already holds a run is refused, never overwritten.
+        """
+        writer = RunWriter(Path(out_dir), self, resume) if out_dir is not None else None
         run = self.config.run
         bar = tqdm(total=self.episodes - self.episode, disable=not progress, unit="ep")
         while self.episode < self.episodes:
@@ -300,10 +333,13 @@ class Trainer:
     def summary(self, test_SA: np.ndarray) -> dict[str, Any]:
         """``summary.json``'s content from the final greedy test returns ``(S, A)``."""
         final = {}
+        ok_S = [seed not in self.failed for seed in self.seeds]
         for i, agent in enumerate(self.agents):
-            per_seed = [round(float(v), 6) for v in test_SA[:, i]]
-            mean, half = mean_ci95(per_seed)
-            final[agent] = {"mean": round(mean, 6), "ci95": round(half, 6), "per_seed": per_seed}
+            values = zip(test_SA[:, i], ok_S, strict=True)
+            per_seed = [round(float(v), 6) if ok else None for v, ok in values]
+            kept = [v for v in per_seed if v is not None]
+            mean, half = (round(v, 6) for v in mean_ci95(kept)) if kept else (None, None)
+            final[agent] = {"mean": mean, "ci95": half, "per_seed": per_seed}
         env = self.config.env
         return {
             "env": env.name,
@@ -316,14 +352,48 @@ class Trainer:
             "seeds": self.seeds,
             "episodes": self.episode,
             "final": final,
+            "failed": {str(seed): why for seed, why in sorted(self.failed.items())},
         }
 
     def checkpoint_state(self) -> dict[str, Any]:
-        return {"episode": self.episode, "seeds": self.seeds, "learner": self.learner.state_dict()}
+        """Everything that decides what happens next: networks, optimiser, replay memory,
+        every seed's exploration stream, the episode counter (hence epsilon) and failures."""
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "config": self.config.to_dict(),
+            "episode": self.episode,
+            "seeds": self.seeds,
+            "failed": {str(k): v for k, v in self.failed.items()},
+            "learner": self.learner.state_dict(),
+            "replay": self.replay.state_dict(),
+            "explore_rngs": [rng.bit_generator.state for rng in self._explore_rngs],
+        }
+
+    def load_checkpoint_state(self, state: dict[str, Any], source: str = "checkpoint") -> None:
+        """Restore ``checkpoint_state()``; a checkpoint of another format or run is refused."""
+        fmt = state.get("format") if isinstance(state, dict) else None
+        if fmt != CHECKPOINT_FORMAT:
+            raise ValueError(
+                f"{source}: checkpoint format {fmt!r}, this relnet reads format {CHECKPOINT_FORMAT}"
+            )
+        if state["config"] != self.config.to_dict():
+            key = first_difference(state["config"], self.config.to_dict())
+            raise ValueError(f"{source}: the checkpoint belongs to another run ({key} differs)")
+        try:
+            self.learner.load_state_dict(state["learner"])
+            self.replay.load_state_dict(state["replay"])
+        except (RuntimeError, KeyError, ValueError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ValueError(f"{source}: checkpoint does not fit this run: {first}") from None
+        for rng, rng_state in zip(self._explore_rngs, state["explore_rngs"], strict=True):
+            rng.bit_generator.state = rng_state
+        self.episode = int(state["episode"])
+        self.failed = {int(k): v for k, v in state["failed"].items()}
+        self.metrics_bytes = state.get("metrics_bytes")
 
     @classmethod
-    def from_run(cls, run_dir: str | Path) -> Trainer:
-        """The trainer of a run directory, with the networks of its checkpoint."""
+    def resume(cls, run_dir: str | Path) -> Trainer:
+        """The trainer of a run directory exactly as at its last checkpoint."""
         run_dir = Path(run_dir)
         try:
             config = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
@@ -333,41 +403,68 @@ class Trainer:
             raise ValueError(
                 f"{str(run_dir)!r} is not a complete run directory: {exc.strerror}"
             ) from None
+        except (json.JSONDecodeError, pickle.UnpicklingError, RuntimeError, EOFError) as exc:
+            raise ValueError(f"{str(run_dir)!r}: unreadable run files ({exc})") from None
         trainer = cls(config, graph=graph)
-        trainer.learner.load_state_dict(state["learner"])
-        trainer.episode = state["episode"]
+        trainer.load_checkpoint_state(state, source=str(run_dir / "checkpoint.pt"))
         return trainer
+
+    from_run = resume  # ``relnet eval`` reads the same state
 
 
 def write_atomic(path: Path, data: bytes) -> None:
     """Write via a temporary file and ``os.replace``: readers never see a partial file."""
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())  # on disk before it replaces the previous version
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # e.g. disk full: drop the partial copy, keep the old file
+        raise
 
 
 class RunWriter:
     """The run directory: config, graph, per-seed metrics CSVs, checkpoint, summary."""
 
-    def __init__(self, out_dir: Path, trainer: Trainer) -> None:
-        out_dir.mkdir(parents=True, exist_ok=True)
+    def __init__(self, out_dir: Path, trainer: Trainer, resume: bool = False) -> None:
         self.dir, self.trainer = out_dir, trainer
-        write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
-        write_atomic(out_dir / "graph.json", _json(trainer.graph.to_dict()))
-        agents = trainer.agents
-        header = ["episode", *(f"train_{a}" for a in agents), *(f"test_{a}" for a in agents)]
-        self._files = [
-            open(out_dir / f"metrics_seed{s}.csv", "w", newline="")  # noqa: SIM115 -- closed in finish()
-            for s in trainer.seeds
-        ]
+        metrics = [out_dir / f"metrics_seed{s}.csv" for s in trainer.seeds]
+        if resume:
+            if trainer.metrics_bytes is None:
+                raise ValueError(f"{str(out_dir)!r}: resuming needs a trainer from its checkpoint")
+            # Rows logged after the checkpoint are replayed by the resumed run: cut them.
+            self._files = []
+            for path, size in zip(metrics, trainer.metrics_bytes, strict=True):
+                f = open(path, "r+", newline="")  # noqa: SIM115 -- closed in finish()
+                f.truncate(size)
+                f.seek(size)
+                self._files.append(f)
+        else:
+            if (out_dir / "config.json").exists():
+                raise ValueError(
+                    f"{str(out_dir)!r} already holds a run: resume it or choose another directory"
+                )
+            out_dir.mkdir(parents=True, exist_ok=True)
+            write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
+            write_atomic(out_dir / "graph.json", _json(trainer.graph.to_dict()))
+            self._files = [open(p, "w", newline="") for p in metrics]  # noqa: SIM115 -- closed in finish()
         self._csv = [csv.writer(f) for f in self._files]
-        for w in self._csv:
-            w.writerow([*header, "epsilon", "loss"])
+        if not resume:
+            agents = trainer.agents
+            header = ["episode", *(f"train_{a}" for a in agents), *(f"test_{a}" for a in agents)]
+            for w in self._csv:
+                w.writerow([*header, "epsilon", "loss"])
         self._tb = None
         if trainer.config.run.tensorboard and importlib.util.find_spec("tensorboard") is not None:
             from torch.utils.tensorboard import SummaryWriter
 
-            self._tb = SummaryWriter(str(out_dir / "tensorboard"))
+            # purge_step: a resumed run drops the events logged after its checkpoint.
+            self._tb = SummaryWriter(
+                str(out_dir / "tensorboard"), purge_step=trainer.episode if resume else None
+            )
 
     def log(
         self,
@@ -398,11 +495,18 @@ class RunWriter:
             self._tb.add_scalar("train/loss", float(loss_S.mean()), episode)
 
     def checkpoint(self) -> None:
-        """Save the networks and optimiser state atomically (``checkpoint.pt``)."""
+        """Save the training state atomically (``checkpoint.pt``), with the metrics' length.
+
+        The metrics are flushed to disk first, so the checkpoint never points past
+        what the files hold; a crash loses at most the episodes since this call.
+        """
         for f in self._files:
             f.flush()
+            os.fsync(f.fileno())
+        state = self.trainer.checkpoint_state()
+        state["metrics_bytes"] = [f.tell() for f in self._files]
         buffer = io.BytesIO()
-        torch.save(self.trainer.checkpoint_state(), buffer)
+        torch.save(state, buffer)
         write_atomic(self.dir / "checkpoint.pt", buffer.getvalue())
 
     def finish(self, summary: dict[str, Any]) -> None:

@@ -1,0 +1,224 @@
+"""Interruption, resume, failing seeds and failing disks: nothing lost, nothing different."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from relnet_marl import runner
+from relnet_marl.cli import main
+from relnet_marl.config import TrainConfig
+from relnet_marl.runner import Trainer
+
+TRAIN = [
+    "train",
+    "--env",
+    "switch",
+    "--n-agents",
+    "2",
+    "--seeds",
+    "2",
+    "--graph",
+    "b",
+    "--set",
+    "network.hidden=32,32",
+    "--set",
+    "run.test_every=5",
+    "--no-progress",
+]
+
+
+def _one_error(capsys) -> str:
+    """The single ``relnet: error:`` line on stderr (and no traceback)."""
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    errors = [line for line in err.splitlines() if line.startswith("relnet: error:")]
+    assert len(errors) == 1, err
+    return errors[0]
+
+
+def _run_files(run_dir: Path) -> dict[str, bytes]:
+    """What a finished run says: metrics and summary, byte for byte."""
+    names = ["summary.json", *sorted(p.name for p in run_dir.glob("metrics_seed*.csv"))]
+    return {name: (run_dir / name).read_bytes() for name in names}
+
+
+def _final_params(run_dir: Path) -> dict[str, torch.Tensor]:
+    return torch.load(run_dir / "checkpoint.pt", weights_only=True)["learner"]["net"]
+
+
+def _assert_same_run(a: Path, b: Path) -> None:
+    assert _run_files(a) == _run_files(b)
+    for key, value in _final_params(a).items():
+        assert torch.equal(value, _final_params(b)[key]), key
+
+
+def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(tmp_path, capsys) -> None:
+    args = [*TRAIN, "--episodes", "150", "--set", "run.checkpoint_every=20"]
+    reference = tmp_path / "reference"
+    assert main([*args, "--out", str(reference)]) == 0
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "relnet_marl.cli", *args, "--out", str(killed)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not (killed / "checkpoint.pt").exists() and proc.poll() is None:
+        assert time.monotonic() < deadline, "no checkpoint within 300 s"
+        time.sleep(0.02)
+    time.sleep(random.uniform(0.0, 0.5))  # somewhere after the first checkpoint
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL, "the run finished before it could be killed"
+    assert not (killed / "summary.json").exists()
+    episode = torch.load(killed / "checkpoint.pt", weights_only=True)["episode"]
+    assert 20 <= episode < 150
+
+    capsys.readouterr()
+    assert main([*args, "--out", str(killed), "--resume"]) == 0
+    assert f"from episode {episode}" in capsys.readouterr().err
+    _assert_same_run(reference, killed)
+    assert not list(killed.glob(".*.tmp"))
+
+
+def test_interrupt_at_each_point_of_the_checkpoint_cycle_resumes_exactly(
+    tmp_path, monkeypatch
+) -> None:
+    """In-process: stop right after, just before and between checkpoints."""
+    config = TrainConfig()
+    for key, value in {
+        "run.seeds": "0,1",
+        "run.episodes": 24,
+        "run.checkpoint_every": 6,
+        "run.test_every": 4,
+        "network.hidden": "16,16",
+        "run.freeze": "red@10",
+        "exploration.anneal_fraction": 0.5,
+    }.items():
+        config.set(key, value)
+    Trainer(config).train(tmp_path / "reference")
+    for stop_after in (6, 11, 12, 17):
+        run_dir = tmp_path / f"stop{stop_after}"
+        trainer = Trainer(config)
+        original = trainer.train_episode
+
+        def interrupted(trainer=trainer, original=original, stop_after=stop_after):
+            if trainer.episode == stop_after:
+                raise KeyboardInterrupt
+            return original()
+
+        monkeypatch.setattr(trainer, "train_episode", interrupted)
+        with pytest.raises(KeyboardInterrupt):
+            trainer.train(run_dir)
+        resumed = Trainer.resume(run_dir)
+        assert resumed.episode == stop_after // 6 * 6
+        resumed.train(run_dir, resume=True)
+        _assert_same_run(tmp_path / "reference", run_dir)
+
+
+def test_a_seed_whose_loss_turns_nan_fails_alone(capsys) -> None:
+    config = TrainConfig()
+    for key, value in {"run.seeds": "0,1,2", "run.episodes": 12, "network.hidden": "16,16"}.items():
+        config.set(key, value)
+    clean = Trainer(config).train()
+    poisoned = Trainer(config)
+    poisoned.learner.net.views(poisoned.learner.net.flat_P)[2].view(3, 2, -1)[1].fill_(torch.nan)
+    summary = poisoned.train()
+    err = capsys.readouterr().err
+    assert "seed 1 failed: non-finite loss at episode 1" in err
+    assert summary["failed"] == {"1": "non-finite loss at episode 1"}
+    assert clean["failed"] == {}
+    for agent, stats in summary["final"].items():
+        expected = clean["final"][agent]["per_seed"]
+        assert stats["per_seed"] == [expected[0], None, expected[2]]
+        assert stats["mean"] == pytest.approx((expected[0] + expected[2]) / 2)
+
+
+def test_an_existing_run_is_never_overwritten(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    args = [*TRAIN, "--episodes", "6", "--out", str(out)]
+    assert main(args) == 0
+    before = _run_files(out)
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "already holds a run" in _one_error(capsys)
+    assert _run_files(out) == before
+    # --resume on a finished run: nothing to do, and nothing changes
+    assert main([*args, "--resume"]) == 0
+    assert _run_files(out) == before
+
+
+def test_resume_with_another_config_is_refused(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main([*TRAIN, "--episodes", "6", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert (
+        main([*TRAIN, "--episodes", "6", "--set", "learner.lr=0.01", "--out", str(out), "--resume"])
+        == 2
+    )
+    assert "learner.lr" in _one_error(capsys)
+
+
+@pytest.mark.parametrize("damage", ["format", "other_run", "truncated"])
+def test_bad_checkpoints_are_refused_with_one_line(tmp_path, capsys, damage: str) -> None:
+    out = tmp_path / "run"
+    assert main([*TRAIN, "--episodes", "6", "--out", str(out)]) == 0
+    path = out / "checkpoint.pt"
+    if damage == "format":
+        state = torch.load(path, weights_only=True)
+        state["format"] += 1
+        torch.save(state, path)
+        expected = "checkpoint format 3"
+    elif damage == "other_run":
+        grid = tmp_path / "grid"
+        args = ["train", "--env", "resource_grid", "--scenario", "rc", "--episodes", "2"]
+        assert main([*args, "--no-progress", "--out", str(grid)]) == 0
+        os.replace(grid / "checkpoint.pt", path)
+        expected = "belongs to another run (env.name"
+    else:
+        path.write_bytes(path.read_bytes()[:1000])
+        expected = "unreadable run files"
+    capsys.readouterr()
+    assert main(["eval", str(out)]) == 2
+    assert expected in _one_error(capsys)
+
+
+def test_disk_full_mid_run_keeps_the_previous_checkpoint(tmp_path, capsys, monkeypatch) -> None:
+    out = tmp_path / "run"
+    calls = {"n": 0}
+    real_fsync = os.fsync
+
+    def fsync(fd: int) -> None:
+        calls["n"] += 1
+        if calls["n"] > 6:  # the config, the graph and the first checkpoint got through
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        real_fsync(fd)
+
+    monkeypatch.setattr(runner.os, "fsync", fsync)
+    args = [*TRAIN, "--episodes", "12", "--set", "run.checkpoint_every=4", "--out", str(out)]
+    assert main(args) == 2
+    assert "No space left on device" in _one_error(capsys)
+    assert not list(out.glob(".*.tmp"))
+    monkeypatch.setattr(runner.os, "fsync", real_fsync)
+    assert Trainer.resume(out).episode == 4  # the last complete checkpoint, still readable
+    assert main([*args, "--resume"]) == 0
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 12
+
+
+def test_an_unusable_out_directory_is_one_line(tmp_path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    assert main([*TRAIN, "--episodes", "2", "--out", str(blocker / "run")]) == 2
+    assert "Not a directory" in _one_error(capsys)
+    assert blocker.read_text() == "not a directory"
