@@ -190,3 +190,20 @@ def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -
     assert proc.returncode == 0, err
     assert "worker process died; resuming from its checkpoint" in err
     assert _per_seed(tmp_path) == _per_seed(local_run)  # nothing lost, nothing different
+
+
+def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_path: Path) -> None:
+    """The committed results keep summary, config, graph and curves, not the metrics."""
+    for run in (local_run / "runs").iterdir():
+        (tmp_path / "runs" / run.name).mkdir(parents=True)
+        for path in run.glob("*.json"):
+            (tmp_path / "runs" / run.name / path.name).write_bytes(path.read_bytes())
+    assert (tmp_path / "runs" / "rc-c" / "curves.json").exists()
+    build_report(tmp_path)
+    assert json.loads((tmp_path / "results.json").read_text()) == json.loads(
+        (local_run / "results.json").read_text()
+    )
+    assert (tmp_path / "figures" / "rc-c.png").read_bytes()[:4] == b"\x89PNG"
+    (tmp_path / "runs" / "rc-c" / "curves.json").unlink()
+    with pytest.raises(ValueError, match="neither metrics nor curves.json"):
+        build_report(tmp_path)

@@ -159,7 +159,48 @@ def _read_metrics(path: Path, agents: Sequence[str]):
     return episodes, train, test_eps, test
 
 
-def figure(run_dir: Path, result: dict[str, Any], path: Path) -> None:
+def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
+    """The figure's data, from the seeds' metrics: per agent, the training reward's
+    50-episode moving average as mean and 95% half-width over seeds (at most ~500
+    points), and the greedy test reward's mean over seeds.
+
+    Written to ``curves.json`` beside the metrics, so a run directory keeps its figure
+    when the (large) metrics files are not kept -- as in the committed results.
+    """
+    path = run_dir / "curves.json"
+    agents, seeds = list(result["final"]), result["seeds"]
+    metrics = [run_dir / f"metrics_seed{s}.csv" for s in seeds]
+    if not all(p.exists() for p in metrics):
+        try:
+            return json.loads(path.read_text())
+        except OSError:
+            raise ReportError(f"{str(run_dir)!r} has neither metrics nor curves.json") from None
+    series = [_read_metrics(p, agents) for p in metrics]
+    episodes, train_SEA = series[0][0], np.stack([s[1] for s in series])
+    window = max(1, min(50, len(episodes) // 20))
+    kernel = np.ones(window) / window
+    smooth_SEA = np.apply_along_axis(lambda x: np.convolve(x, kernel, mode="valid"), 1, train_SEA)
+    keep = slice(None, None, max(1, smooth_SEA.shape[1] // 500))
+    n = len(seeds)
+    data: dict[str, Any] = {
+        "episodes": episodes[window - 1 :][keep].tolist(),
+        "test_episodes": series[0][2].tolist(),
+        "train_mean": {},
+        "train_ci95": {},
+        "test_mean": {},
+    }
+    for i, agent in enumerate(agents):
+        smooth = smooth_SEA[:, keep, i]
+        half = 1.96 * smooth.std(0, ddof=1) / math.sqrt(n) if n > 1 else 0 * smooth[0]
+        data["train_mean"][agent] = np.round(smooth.mean(0), 4).tolist()
+        data["train_ci95"][agent] = np.round(half, 4).tolist()
+        data["test_mean"][agent] = np.round(np.stack([s[3][:, i] for s in series]).mean(0), 4)
+        data["test_mean"][agent] = data["test_mean"][agent].tolist()
+    write_atomic(path, (json.dumps(data) + "\n").encode())
+    return data
+
+
+def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
     """The paper's figure style: per agent, the training reward over episodes as a band over
     seeds (mean ± 95% CI of a 50-episode moving average) and the greedy test reward as a line."""
     import matplotlib  # plotting is only needed for reports
@@ -168,23 +209,19 @@ def figure(run_dir: Path, result: dict[str, Any], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     agents = list(result["final"])
-    series = [_read_metrics(run_dir / f"metrics_seed{s}.csv", agents) for s in result["seeds"]]
-    episodes = series[0][0]
-    train_SEA = np.stack([s[1] for s in series])
-    test_eps = series[0][2]
-    test_STA = np.stack([s[3] for s in series])
-    window = max(1, min(50, len(episodes) // 20))
-    kernel = np.ones(window) / window
-    smooth_SEA = np.apply_along_axis(lambda x: np.convolve(x, kernel, mode="valid"), 1, train_SEA)
-    ep_smooth = episodes[window - 1 :]
-    n = train_SEA.shape[0]
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    for i, agent in enumerate(agents):
+    for agent in agents:
         colour = AGENT_COLOURS.get(agent)
-        mean = smooth_SEA[:, :, i].mean(0)
-        half = 1.96 * smooth_SEA[:, :, i].std(0, ddof=1) / math.sqrt(n) if n > 1 else 0 * mean
-        ax.fill_between(ep_smooth, mean - half, mean + half, color=colour, alpha=0.25, lw=0)
-        ax.plot(test_eps, test_STA[:, :, i].mean(0), color=colour, lw=1.6, marker=".", label=agent)
+        mean, half = np.array(data["train_mean"][agent]), np.array(data["train_ci95"][agent])
+        ax.fill_between(data["episodes"], mean - half, mean + half, color=colour, alpha=0.25, lw=0)
+        ax.plot(
+            data["test_episodes"],
+            data["test_mean"][agent],
+            color=colour,
+            lw=1.6,
+            marker=".",
+            label=agent,
+        )
     ax.set_xlabel("episode")
     ax.set_ylabel("individual reward")
     ax.set_title(f"{result['id']}: bands = training reward, lines = greedy test reward")
@@ -224,7 +261,7 @@ def build_report(
             failures.append({"id": exp_id, "error": errors.get(exp_id, str(exc))})
             continue
         result = experiment_result(EXPERIMENTS[exp_id], summary, cache)
-        figure(run_dir, result, out_dir / "figures" / f"{exp_id}.png")
+        figure(curves(run_dir, result), result, out_dir / "figures" / f"{exp_id}.png")
         results.append(result)
     payload = {"experiments": results, "failed": failures}
     write_atomic(out_dir / "results.json", (json.dumps(payload, indent=2) + "\n").encode())
