@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import json
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from relnet_envs.solver import solve
 from relnet_envs.switch import SwitchConfig, SwitchCore
@@ -126,3 +130,62 @@ def test_for_agents_reorders_and_checks_the_env() -> None:
 def test_registry_holds_the_presets() -> None:
     assert set("abcdefghi") <= set(GRAPHS.names())
     assert GRAPHS.get("b")() is PRESETS["b"]
+
+
+_NAMES = st.sampled_from(["red", "blue", "green", "", "red "])
+_SCALARS = st.one_of(
+    st.none(), st.booleans(), st.integers(-2, 3), st.floats(allow_nan=True), st.text(max_size=3)
+)
+_JSON = st.recursive(_SCALARS | _NAMES, lambda c: st.lists(c, max_size=4), max_leaves=12)
+_EDGE = st.one_of(
+    st.tuples(_NAMES, _NAMES, st.one_of(st.floats(-0.5, 1.5), _SCALARS)).map(list),
+    st.lists(_JSON, max_size=4),
+    _SCALARS,
+)
+_DOCS = st.one_of(
+    st.fixed_dictionaries(
+        {"agents": st.one_of(st.lists(_NAMES, max_size=4), _JSON), "edges": st.lists(_EDGE)},
+        optional={"name": st.one_of(st.text(max_size=4), _SCALARS)},
+    ),
+    st.dictionaries(st.sampled_from(["agents", "edges", "x"]), _JSON, max_size=3),
+    _JSON,
+)
+
+
+def _check(parse) -> None:
+    """A graph that round-trips with weights in [0, 1], or one GraphError line."""
+    try:
+        graph = parse()
+    except GraphError as exc:
+        message = str(exc)
+    else:
+        message = None
+    if message is not None:
+        assert message
+        assert "\n" not in message
+        return
+    w = graph.matrix()
+    assert ((w >= 0) & (w <= 1)).all()
+    assert RelationalGraph.from_dict(graph.to_dict()) == graph
+
+
+@settings(max_examples=300, deadline=None)
+@given(doc=_DOCS)
+def test_graph_parser_fuzz(doc) -> None:
+    _check(lambda: RelationalGraph.from_dict(doc))
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    text=st.one_of(
+        st.text(max_size=60),
+        _DOCS.map(lambda d: json.dumps(d, default=str)),
+        st.text(alphabet="{}[]:,-'\"ab01. \n", max_size=40),
+    ),
+    suffix=st.sampled_from([".json", ".yaml"]),
+)
+def test_graph_file_fuzz(text: str, suffix: str) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"g{suffix}"
+        path.write_text(text)
+        _check(lambda: load_graph(path))

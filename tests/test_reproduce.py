@@ -205,5 +205,5 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
     )
     assert (tmp_path / "figures" / "rc-c.png").read_bytes()[:4] == b"\x89PNG"
     (tmp_path / "runs" / "rc-c" / "curves.json").unlink()
-    with pytest.raises(ValueError, match="neither metrics nor curves.json"):
+    with pytest.raises(ValueError, match=r"neither metrics nor curves\.json"):
         build_report(tmp_path)
