@@ -207,3 +207,35 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
     (tmp_path / "runs" / "rc-c" / "curves.json").unlink()
     with pytest.raises(ValueError, match=r"neither metrics nor curves\.json"):
         build_report(tmp_path)
+
+
+def _die_on_first_attempt(exp_id, seeds, episodes, files, marker):
+    """A Ray task whose first worker dies abruptly, as a killed or crashed worker would."""
+    from relnet_marl.reproduce import train_files
+
+    if not os.path.exists(marker):
+        Path(marker).write_text("died once")
+        os._exit(1)
+    return train_files(exp_id, seeds, episodes, files)
+
+
+def test_ray_backend_retries_a_task_whose_worker_died(local_run: Path, tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    from relnet_marl.reproduce import _run_ray
+
+    marker = tmp_path / "marker"
+    ray.init(num_cpus=1, include_dashboard=False)
+    try:
+
+        def task(exp_id, seeds, episodes, files):
+            return _die_on_first_attempt(exp_id, seeds, episodes, files, str(marker))
+
+        errors = _run_ray(
+            ["rc-c"], TINY["seeds"], TINY["episodes"], tmp_path / "runs", None, print, task
+        )
+    finally:
+        ray.shutdown()
+    assert errors == {}
+    assert marker.read_text() == "died once"
+    build_report(tmp_path)
+    assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]

@@ -135,7 +135,11 @@ def _run_local(todo, seeds, episodes, runs: Path, workers: int, log) -> dict[str
     return errors
 
 
-def _run_ray(todo, seeds, episodes, runs: Path, address: str | None, log) -> dict[str, str]:
+def _run_ray(
+    todo, seeds, episodes, runs: Path, address: str | None, log, task_fn: Callable | None = None
+) -> dict[str, str]:
+    """Each experiment a Ray task (``task_fn``, default ``train_files``), retried if its
+    worker dies."""
     try:
         import ray  # an optional extra
     except ImportError:
@@ -146,7 +150,8 @@ def _run_ray(todo, seeds, episodes, runs: Path, address: str | None, log) -> dic
             ray.init(address=address)
         else:
             ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
-    task = ray.remote(num_cpus=1, max_retries=3, retry_exceptions=False)(train_files)
+    task_fn = task_fn or train_files
+    task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(task_fn)
     refs = {}
     for exp_id in todo:
         run_dir = runs / exp_id
