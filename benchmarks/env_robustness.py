@@ -23,7 +23,7 @@ def main() -> None:
     parser.add_argument("--per-seed", type=int, default=2_000, help="steps per env and seed")
     args = parser.parse_args()
     n_envs = 7  # Switch with 2, 3, 4 agents and the four scenarios
-    examples = max(1, args.steps // (args.per_seed * n_envs))
+    examples = max(1, -(-args.steps // (args.per_seed * n_envs)))  # at least --steps
     done = []
 
     @settings(max_examples=examples, deadline=None, database=None)
