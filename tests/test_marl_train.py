@@ -159,3 +159,22 @@ def test_denormal_flushing_does_not_leak_out_of_training() -> None:
     subnormal = torch.tensor(1e-40)
     Trainer(_config(run__episodes=2)).train()
     assert (subnormal * 1.0).item() != 0.0  # the process's float semantics are untouched
+
+
+def test_tensorboard_scalars_match_the_metrics(tmp_path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    Trainer(_config()).train(out_dir=tmp_path)
+    events = EventAccumulator(str(tmp_path / "tensorboard"))
+    events.Reload()
+    assert {"train/red", "train/blue", "test/red", "test/blue", "train/loss"} <= set(
+        events.Tags()["scalars"]
+    )
+    rows = [list(csv.DictReader((tmp_path / f"metrics_seed{s}.csv").open())) for s in (0, 1)]
+    logged = {e.step: e.value for e in events.Scalars("test/blue")}
+    assert sorted(logged) == [5, 10, 12]
+    for step, value in logged.items():
+        expected = np.mean([float(r[step - 1]["test_blue"]) for r in rows])
+        assert value == pytest.approx(expected)
+    assert len(events.Scalars("train/red")) == 12
