@@ -9,6 +9,7 @@ reward is the optimal collective reward).
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 from collections.abc import Iterable, Sequence
@@ -165,7 +166,9 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
     points), and the greedy test reward's mean over seeds.
 
     Written to ``curves.json`` beside the metrics, so a run directory keeps its figure
-    when the (large) metrics files are not kept -- as in the committed results.
+    when the (large) metrics files are not kept -- as in the committed results. It also
+    keeps each seed's SHA-256 of its metrics file, which a rerun of the experiment (the
+    same seeds) must reproduce exactly.
     """
     path = run_dir / "curves.json"
     agents, seeds = list(result["final"]), result["seeds"]
@@ -185,6 +188,10 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
     data: dict[str, Any] = {
         "episodes": episodes[window - 1 :][keep].tolist(),
         "test_episodes": series[0][2].tolist(),
+        "metrics_sha256": {
+            str(seed): hashlib.sha256(p.read_bytes()).hexdigest()
+            for seed, p in zip(seeds, metrics, strict=True)
+        },
         "train_mean": {},
         "train_ci95": {},
         "test_mean": {},

@@ -1,0 +1,56 @@
+"""The committed reproduction (`results/paper/`): consistent, and reproducible from scratch."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+
+from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.report import experiment_result, markdown
+from relnet_marl.runner import Trainer
+
+RESULTS = Path(__file__).resolve().parents[1] / "results" / "paper"
+pytestmark = pytest.mark.skipif(
+    not (RESULTS / "results.json").exists(), reason="no committed results"
+)
+
+
+def _committed() -> dict[str, dict]:
+    return {e["id"]: e for e in json.loads((RESULTS / "results.json").read_text())["experiments"]}
+
+
+def test_results_json_and_md_follow_from_the_committed_runs() -> None:
+    committed = _committed()
+    assert committed
+    cache: dict = {}
+    for exp_id, result in committed.items():
+        summary = json.loads((RESULTS / "runs" / exp_id / "summary.json").read_text())
+        assert summary["seeds"] == list(range(10))
+        assert summary["episodes"] == EXPERIMENTS[exp_id].episodes
+        assert experiment_result(EXPERIMENTS[exp_id], summary, cache) == result
+        assert (RESULTS / "figures" / f"{exp_id}.png").exists()
+    assert markdown(committed.values()) in (RESULTS / "results.md").read_text()
+
+
+@pytest.mark.parametrize("exp_id", ["rc-c"])
+def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_path: Path) -> None:
+    """All ten seeds retrained as one population: every metrics file is the committed bytes.
+
+    (Bit-identity holds for the same seed list: a seed trained in a population of another
+    size agrees only to float rounding, as batched kernels may round differently.)
+    """
+    if exp_id not in _committed():
+        pytest.skip(f"{exp_id} is not in the committed results")
+    run = RESULTS / "runs" / exp_id
+    digests = json.loads((run / "curves.json").read_text())["metrics_sha256"]
+    seeds = tuple(json.loads((run / "summary.json").read_text())["seeds"])
+    summary = Trainer(EXPERIMENTS[exp_id].config(seeds)).train(tmp_path)
+    for seed in seeds:
+        data = (tmp_path / f"metrics_seed{seed}.csv").read_bytes()
+        assert hashlib.sha256(data).hexdigest() == digests[str(seed)], f"seed {seed}"
+    committed = json.loads((run / "summary.json").read_text())["final"]
+    for agent, stats in summary["final"].items():
+        assert stats["per_seed"] == [committed[agent]["per_seed"][s] for s in seeds]
