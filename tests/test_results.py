@@ -54,3 +54,11 @@ def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_pat
     committed = json.loads((run / "summary.json").read_text())["final"]
     for agent, stats in summary["final"].items():
         assert stats["per_seed"] == [committed[agent]["per_seed"][s] for s in seeds]
+
+
+def test_the_readme_table_is_the_committed_one() -> None:
+    readme = (RESULTS.parents[1] / "README.md").read_text()
+    block = readme.split("<!-- results:begin -->\n")[1].split("<!-- results:end -->")[0]
+    tables = block.replace("### Table", "## Table").strip()
+    assert tables
+    assert tables in (RESULTS / "results.md").read_text()
