@@ -18,3 +18,17 @@ GRID_VARIANTS = [{"scenario": name} for name in SCENARIOS] + [
 
 def variant_id(kwargs: dict) -> str:
     return "-".join(f"{k}={v}" for k, v in kwargs.items() if k != "layout") or "custom"
+
+
+def built_or_one_line_error(build, error: type[Exception] = ValueError):
+    """``build()``'s result, or None after checking its ``error`` is one non-empty line.
+
+    For fuzzing parsers: any input either builds or is refused with a readable message.
+    """
+    try:
+        return build()
+    except error as exc:
+        message = str(exc)
+    assert message
+    assert "\n" not in message
+    return None

@@ -22,6 +22,7 @@ from relnet_marl.graphs import (
     resolve_graph,
     self_loops,
 )
+from tests.conftest import built_or_one_line_error
 
 
 @pytest.mark.parametrize(
@@ -154,15 +155,8 @@ _DOCS = st.one_of(
 
 def _check(parse) -> None:
     """A graph that round-trips with weights in [0, 1], or one GraphError line."""
-    try:
-        graph = parse()
-    except GraphError as exc:
-        message = str(exc)
-    else:
-        message = None
-    if message is not None:
-        assert message
-        assert "\n" not in message
+    graph = built_or_one_line_error(parse, GraphError)
+    if graph is None:
         return
     w = graph.matrix()
     assert ((w >= 0) & (w <= 1)).all()

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from relnet_envs import resource_grid_v0, switch_v0
 from relnet_envs.invariants import check_step, stress
 from relnet_envs.resource_grid.layout import AGENT_CHARS
+from tests.conftest import built_or_one_line_error
 
 
 @st.composite
@@ -111,17 +112,12 @@ def test_invariant_check_catches_a_broken_world() -> None:
 )
 def test_layout_parser_fuzz(layout, battery, vertical, max_steps) -> None:
     """Any input either builds a world that steps, or raises one ValueError naming the problem."""
-    try:
-        env = resource_grid_v0.parallel_env(
+    env = built_or_one_line_error(
+        lambda: resource_grid_v0.parallel_env(
             layout=layout, battery=battery, vertical_only=vertical, max_steps=max_steps
         )
-    except ValueError as exc:
-        message = str(exc)
-    else:
-        message = None
-    if message is not None:
-        assert message
-        assert "\n" not in message
+    )
+    if env is None:
         return
     env.reset()
     env.step(dict.fromkeys(env.agents, 4))
