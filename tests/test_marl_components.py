@@ -80,8 +80,9 @@ def test_vdn_sums_only_the_agents_still_alive() -> None:
     assert not alive_h.any()
 
 
-def test_qmix_is_monotonic_and_ignores_finished_agents() -> None:
-    mixer = MIXERS.get("qmix")(_spec("qmix"))
+@pytest.mark.parametrize("name", ["qmix", "qmix_bounded"])
+def test_qmix_is_monotonic_and_ignores_finished_agents(name: str) -> None:
+    mixer = MIXERS.get(name)(_spec(name))
     q = torch.randn(S, B, A, requires_grad=True)
     state = torch.randn(S, B, D)
     alive = torch.ones(S, B, A, dtype=torch.bool)
@@ -94,6 +95,15 @@ def test_qmix_is_monotonic_and_ignores_finished_agents() -> None:
     changed = q.detach().clone()
     changed[:, :, 1] += 100.0
     torch.testing.assert_close(mixer(q, dead, state), mixer(changed, dead, state))
+
+
+def test_bounded_qmix_keeps_the_slope_below_one() -> None:
+    mixer = MIXERS.get("qmix_bounded")(_spec("qmix_bounded"))
+    q = (10.0 * torch.randn(S, B, A)).requires_grad_()
+    (grad,) = torch.autograd.grad(
+        mixer(q, torch.ones(S, B, A, dtype=torch.bool), 5.0 * torch.randn(S, B, D)).sum(), q
+    )
+    assert ((grad >= 0) & (grad <= 1)).all()
 
 
 def test_independent_mixer_keeps_one_head_per_agent() -> None:

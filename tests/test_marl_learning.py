@@ -1,7 +1,9 @@
-"""Learning outcomes: RA-VDN's graph decides the team behaviour, as the exact solver says.
+"""Learning outcomes: RA-VDN's graph decides the team behaviour, as the exact solver says;
+QMIX (bounded) learns Switch's coordination.
 
-These train real populations, so they are the slowest tests of the trainer. The four
-runs (two worlds x two graphs) are independent processes, two at a time: one per core.
+These train real populations, so they are the slowest tests of the trainer. The five
+runs (two worlds x two graphs, and QMIX on Switch) are independent processes, two at a
+time: one per core.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ SWITCH_EPISODES = 3000
 RUNS = {  # the long ones first, so both cores stay busy
     ("switch", "b"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "b"},
     ("switch", "c"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "c"},
+    ("switch", "qmix"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "mixer.name": "qmix_bounded"},
     ("rc", "b"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "b"},
     ("rc", "c"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "c"},
 }
@@ -91,3 +94,19 @@ def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
     assert final[first]["per_seed"] == pytest.approx([4.4] * 4), final
     for agent, value in expected.items():
         assert all(value - 0.1 - 1e-6 <= v <= value + 1e-6 for v in final[agent]["per_seed"]), final
+
+
+def test_qmix_on_switch_reaches_the_collective_optimum_in_every_seed(finals) -> None:
+    """The team's return (red's plus blue's) is the optimum's 8.2 or more in every seed.
+
+    The optimum is 8.2 (blue first: 3.8 + 4.4) or 8.3 (red first: 4.4 + 3.9); a deadlock
+    is -5 each. Reference ``qmix`` deadlocks here within this budget (measured collective
+    -0.6, -0.7, -10, -10 for seeds 0-3); ``qmix_bounded`` (mixing slope below 1, see its
+    docstring) gets 8.2 in all four.
+    """
+    final = finals["switch", "qmix"]
+    collective = [
+        r + b for r, b in zip(final["red"]["per_seed"], final["blue"]["per_seed"], strict=True)
+    ]
+    assert len(collective) == 4
+    assert all(c >= 8.2 - 1e-6 for c in collective), final

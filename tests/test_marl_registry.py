@@ -57,5 +57,5 @@ def test_builtin_registries() -> None:
     from relnet_marl.aggregators import AGGREGATORS
     from relnet_marl.mixers import MIXERS
 
-    assert {"vdn", "qmix", "none"} <= set(MIXERS.names())
+    assert {"vdn", "qmix", "qmix_bounded", "none"} <= set(MIXERS.names())
     assert {"relational", "sum"} <= set(AGGREGATORS.names())

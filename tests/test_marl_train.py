@@ -36,7 +36,7 @@ def _assert_identical(a: list[torch.Tensor], b: list[torch.Tensor]) -> None:
         assert torch.equal(x, y)
 
 
-@pytest.mark.parametrize("mixer", ["vdn", "qmix", "none"])
+@pytest.mark.parametrize("mixer", ["vdn", "qmix", "qmix_bounded", "none"])
 def test_same_config_and_seeds_are_bit_identical(mixer: str) -> None:
     runs = []
     for _ in range(2):

@@ -40,7 +40,7 @@ TRAIN_FLAGS = {
     "--scenario": ("env.scenario", "ResourceGrid scenario, e.g. rc"),
     "--graph": ("reward.graph", "relational graph: a registered name or a JSON/YAML file"),
     "--aggregator": ("reward.aggregator", "reward aggregator: relational or sum"),
-    "--mixer": ("mixer.name", "value mixer: vdn, qmix or none"),
+    "--mixer": ("mixer.name", "value mixer: vdn, qmix, qmix_bounded or none"),
     "--episodes": ("run.episodes", "training episodes per seed (default: the env's budget)"),
 }
 

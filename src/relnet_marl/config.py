@@ -53,7 +53,9 @@ class RewardConfig:
 @dataclass
 class MixerConfig:
     name: str = "vdn"
-    """Value mixer: ``vdn`` (sum), ``qmix`` (monotonic hyper-network), ``none`` (independent)."""
+    """Value mixer: ``vdn`` (sum), ``qmix`` (monotonic hyper-network), ``qmix_bounded``
+    (QMIX with mixing weights bounded so ``dQ_tot / dQ_i < 1``; learns Switch where
+    ``qmix`` deadlocks), ``none`` (independent)."""
     embed_dim: int = 32
     """QMIX: width of the mixing layer."""
     hypernet_dim: int = 64

@@ -122,6 +122,12 @@ class QMixer(TeamMixer):
         self.w2 = StackedLinear(1, H, E, gens)
         self.v = StackedLinear(1, E, 1, gens)
 
+    def positive(
+        self, w1_S1BX: torch.Tensor, w2_S1BE: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The mixing weights from the hyper-networks' outputs: ``|w|`` (non-negative)."""
+        return w1_S1BX.abs(), w2_S1BE.abs()
+
     def forward(
         self, q_SBA: torch.Tensor, alive_SBA: torch.Tensor, state_SBD: torch.Tensor
     ) -> torch.Tensor:
@@ -129,9 +135,33 @@ class QMixer(TeamMixer):
         E, H = self.embed, self.hyper
         first = self.first(state_SBD.unsqueeze(1))  # (S, 1, B, 2H + 2E)
         h_w1, h_w2, b1, h_v = first.split([H, H, E, E], dim=-1)
-        w1_SBAE = self.w1(torch.relu(h_w1)).abs().view(S, B, A, E)
-        w2_SBE = self.w2(torch.relu(h_w2)).abs().view(S, B, E)
+        w1_SBAE, w2_SBE = self.positive(self.w1(torch.relu(h_w1)), self.w2(torch.relu(h_w2)))
+        w1_SBAE, w2_SBE = w1_SBAE.view(S, B, A, E), w2_SBE.view(S, B, E)
         v_SB = self.v(torch.relu(h_v)).view(S, B)
         q = torch.where(alive_SBA, q_SBA, 0.0)
         hidden_SBE = nn.functional.elu(torch.einsum("sba,sbae->sbe", q, w1_SBAE) + b1.view(S, B, E))
         return ((hidden_SBE * w2_SBE).sum(-1) + v_SB).unsqueeze(-1)
+
+
+@MIXERS("qmix_bounded")
+class BoundedQMixer(QMixer):
+    """QMIX with bounded mixing weights: ``sigmoid`` on the first layer's, ``softmax``
+    over the mixing units on the second's, so ``0 < dQ_tot / dQ_i < 1`` (ELU's slope is
+    at most 1); same networks, initialisation and monotonicity as ``qmix`` otherwise.
+
+    Why: on Switch-2 (full observability, target copies every 20 episodes) reference
+    QMIX reaches the optimum in no seed of four within 3000 episodes, while this variant
+    does in all four (tests/test_marl_learning.py). Measured cause: ``V(s)`` and the
+    first layer's bias absorb the large negative team value while the slope
+    ``dQ_tot / dQ_i`` grows to 5-15, so the 0.1-0.3 differences between an agent's
+    Q-values that decide who waits in the corridor drown, and the agents deadlock.
+    Bounding the slope keeps the agents' Q-values on the team value's scale. Tried for
+    reference QMIX without reaching the optimum: gradient clipping, double-Q, batch 128,
+    learning rates 1e-4 to 1e-3, a mixer-only learning rate of 1e-4, hyper-network
+    output layers initialised 10x smaller, one-layer hyper-networks with ReLU mixing.
+    """
+
+    def positive(
+        self, w1_S1BX: torch.Tensor, w2_S1BE: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        return torch.sigmoid(w1_S1BX), torch.softmax(w2_S1BE, dim=-1)
