@@ -38,6 +38,7 @@ def _one_line_error(capsys, argv: list[str], needle: str) -> None:
         (["train", "--freeze", "purple@1"], "bad freeze"),
         (["train", "--config", "/nonexistent/c.yaml"], "cannot read config file"),
         (["train", "--unknown-flag"], "unrecognized arguments"),
+        (["train", "--experiment", "switch9-z"], "unknown experiment 'switch9-z'"),
         (["graphs", "show", "missing.json"], "cannot read graph file"),
         (["eval", "/nonexistent/run"], "not a complete run directory"),
         (["solve", "--weights", "1,x"], "--weights"),
@@ -131,3 +132,28 @@ def test_eval_renders_a_gif_of_the_greedy_episode(capsys, tmp_path) -> None:
 
     with Image.open(gif) as image:
         assert image.n_frames >= 2
+
+
+def test_train_from_an_experiment_preset() -> None:
+    """``--experiment ID`` is the reproduction's own config; flags and --set override it."""
+    from relnet_marl.cli import _build_parser, _train_config
+    from relnet_marl.experiments import EXPERIMENTS
+
+    parse = _build_parser().parse_args
+    config = _train_config(parse(["train", "--experiment", "switch2-b", "--seeds", "10"]))
+    assert config == EXPERIMENTS["switch2-b"].config(seeds=tuple(range(10)))
+    config = _train_config(
+        parse(
+            [
+                "train",
+                "--experiment",
+                "switch4-i-frozen",
+                "--episodes",
+                "7",
+                "--set",
+                "learner.lr=0.01",
+            ]
+        )
+    )
+    assert config.run.freeze == ("yellow@1000",)
+    assert (config.run.episodes, config.learner.lr, config.env.n_agents) == (7, 0.01, 4)

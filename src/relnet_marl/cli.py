@@ -67,6 +67,11 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     for flag, (key, text) in TRAIN_FLAGS.items():
         train.add_argument(flag, dest=key, metavar=key.split(".")[-1].upper(), help=text)
+    train.add_argument(
+        "--experiment",
+        metavar="ID",
+        help="start from a paper experiment's preset (see `relnet reproduce --list`)",
+    )
     train.add_argument("--seeds", help="N (seeds 0..N-1) or a comma list of seeds")
     train.add_argument(
         "--freeze",
@@ -126,8 +131,17 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 def _train_config(args: argparse.Namespace) -> TrainConfig:
-    """Defaults, then the config file, then the flags, then ``--set`` (last wins)."""
+    """Defaults (or an experiment's preset), then the config file, then the flags, then
+    ``--set`` (last wins)."""
     config = TrainConfig()
+    if args.experiment:
+        from relnet_marl.experiments import EXPERIMENTS
+
+        if args.experiment not in EXPERIMENTS:
+            raise UsageError(
+                f"unknown experiment {args.experiment!r} (known: {', '.join(EXPERIMENTS)})"
+            )
+        config = EXPERIMENTS[args.experiment].config(seeds=(0,))
     if args.config:
         config.update(load_config_file(args.config))
     for key, _ in TRAIN_FLAGS.values():
