@@ -186,11 +186,6 @@ def _cmd_train(args: argparse.Namespace) -> None:
             print(_format_final(json.loads((out / "summary.json").read_text())))
             return
     else:
-        if not args.resume and (out / "config.json").exists():
-            raise UsageError(
-                f"{args.out!r} already holds a run: pass --resume to continue it,"
-                " or choose another --out"
-            )
         trainer = Trainer(config)
         if args.resume and (out / "config.json").exists():
             # Killed before its first checkpoint: nothing to continue from, start over.

@@ -445,7 +445,8 @@ class RunWriter:
         else:
             if (out_dir / "config.json").exists():
                 raise ValueError(
-                    f"{str(out_dir)!r} already holds a run: resume it or choose another directory"
+                    f"{str(out_dir)!r} already holds a run: resume it (relnet train --resume)"
+                    " or choose another directory"
                 )
             out_dir.mkdir(parents=True, exist_ok=True)
             write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
