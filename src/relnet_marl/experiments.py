@@ -6,11 +6,16 @@ letter is the graph preset (``relnet graphs show b``). The paper's budgets are u
 where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
 elsewhere the trainer's default budget for that world.
 
-Switch experiments deviate from the paper's stated settings in two measured ways
-(``SWITCH_SETTINGS``): agents observe every agent's position (ma-gym's v1), and
+Switch experiments deviate from the paper's stated settings in measured ways
+(``switch_settings``): agents observe every agent's position (ma-gym's v1), and
 targets are copied every 20 episodes. With own-position observations and a copy
 every 200 episodes, RA-VDN (b) on Switch-2 learnt nothing in 1800 episodes; with
-these two changes every seed reached the optimum by episode 2700.
+these two changes every seed reached the optimum by episode 2700. With 3 and 4
+agents, epsilon also reaches its floor after the first 10% of the budget instead of
+30%: a random move of any one agent blocks the bridge for all, so little is learnt
+while epsilon is high (switch3-g, seeds 0-3: blue and green optimal by episode 3000
+instead of ~8000). The frozen experiment anneals over the first 500 episodes, so
+that the agent frozen at episode 1000 has been trained greedily before it is frozen.
 """
 
 from __future__ import annotations
@@ -76,7 +81,18 @@ def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, flo
 SWITCH_SETTINGS = {"env.full_observable": True, "learner.target_every": 20}
 
 
-def _switch(id_: str, graph: str, *paper: tuple[float, float], **kw: object) -> Experiment:
+def switch_settings(n_agents: int, freeze_at: int | None = None) -> dict[str, Any]:
+    """The measured Switch settings (see the module docstring) for ``n_agents``."""
+    if n_agents == 2:
+        return SWITCH_SETTINGS
+    fraction = 0.1 if freeze_at is None else 0.5 * freeze_at / SWITCH_EPISODES[n_agents]
+    return {**SWITCH_SETTINGS, "exploration.anneal_fraction": fraction}
+
+
+def _switch(
+    id_: str, graph: str, *paper: tuple[float, float], freeze_at: int | None = None
+) -> Experiment:
+    """A Switch experiment; ``freeze_at``: the last agent (yellow) is frozen then."""
     n = len(paper)
     agents = ("red", "blue", "green", "yellow")[:n]
     return Experiment(
@@ -85,10 +101,10 @@ def _switch(id_: str, graph: str, *paper: tuple[float, float], **kw: object) -> 
         env="switch",
         n_agents=n,
         graph=graph,
-        episodes=int(kw.pop("episodes", SWITCH_EPISODES[n])),
+        episodes=SWITCH_EPISODES[n],
         paper=dict(zip(agents, paper, strict=True)),
-        settings=SWITCH_SETTINGS,
-        **kw,  # type: ignore[arg-type]
+        settings=switch_settings(n, freeze_at),
+        freeze=() if freeze_at is None else (f"{agents[-1]}@{freeze_at}",),
     )
 
 
@@ -119,8 +135,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             (4.20, 0.00),
             (3.54, 0.14),
             (4.40, 0.00),
-            episodes=10_000,
-            freeze=("yellow@1000",),
+            freeze_at=1000,
         ),
     )
 }

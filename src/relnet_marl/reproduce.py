@@ -1,8 +1,8 @@
 """``relnet reproduce``: run the paper's experiments, locally or on a Ray cluster, then report.
 
 Each experiment is one population (all its seeds train together) in
-``OUT/runs/ID``. A finished run (its ``summary.json`` matches the requested seeds
-and budget) is kept and skipped; an interrupted one resumes from its last
+``OUT/runs/ID``. A finished run of exactly the requested config (preset, seeds and
+budget) is kept and skipped; an interrupted one resumes from its last
 checkpoint (bit-identical to an uninterrupted run); anything else is trained from
 scratch. One failing experiment does not stop the others: it is listed in the report.
 
@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
+from relnet_marl.config import TrainConfig
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.runner import Trainer, write_atomic
@@ -47,15 +48,18 @@ class Outcome:
     error: str = ""
 
 
-def is_finished(run_dir: Path, seeds: Sequence[int], episodes: int) -> bool:
+def is_finished(run_dir: Path, config: TrainConfig) -> bool:
+    """A complete run (it has a summary) of exactly this config: a preset changed since
+    (a new setting, another budget or seed list) makes it stale, and it is rerun."""
     try:
-        summary = json.loads((run_dir / "summary.json").read_text())
+        json.loads((run_dir / "summary.json").read_text())
+        saved = json.loads((run_dir / "config.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return summary.get("seeds") == list(seeds) and summary.get("episodes") == episodes
+    return saved == config.to_dict()
 
 
-def _config(exp_id: str, seeds: Sequence[int], episodes: int | None):
+def _config(exp_id: str, seeds: Sequence[int], episodes: int | None) -> TrainConfig:
     config = EXPERIMENTS[exp_id].config(tuple(seeds))
     if episodes is not None:
         config.run.episodes = episodes
@@ -201,7 +205,7 @@ def reproduce(
         raise ValueError(f"cannot create output directory {str(out)!r}: {exc.strerror}") from None
     todo, outcomes = [], []
     for exp_id in ids:
-        if is_finished(runs / exp_id, seeds, episodes or EXPERIMENTS[exp_id].episodes):
+        if is_finished(runs / exp_id, _config(exp_id, seeds, episodes)):
             outcomes.append(Outcome(exp_id, "kept"))
             log(f"{exp_id}: finished earlier, kept")
         else:
