@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -38,6 +39,10 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert switch.env.full_observable
     assert switch.learner.target_every == 20
     assert switch.run.seeds == (0, 1)
+    assert switch.exploration.anneal_fraction == 0.1
+    assert EXPERIMENTS["switch2-b"].config(seeds=(0,)).exploration.anneal_fraction == 0.3
+    frozen = EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,)).exploration
+    assert frozen.anneal_fraction * 10_000 == pytest.approx(500)  # greedy well before the freeze
     assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
 
 
@@ -75,6 +80,20 @@ def test_finished_runs_are_kept(local_run: Path) -> None:
     outcomes = reproduce(["rc-c"], out=local_run, backend="local", **TINY)
     assert [o.status for o in outcomes] == ["kept"]
     assert (local_run / "runs" / "rc-c" / "summary.json").stat().st_mtime_ns == before
+
+
+def test_a_finished_run_of_another_config_is_rerun(local_run: Path, tmp_path: Path) -> None:
+    """A run made under an older preset (here: another learning rate) is stale, not kept."""
+    out = tmp_path / "paper"
+    shutil.copytree(local_run / "runs" / "rc-c", out / "runs" / "rc-c")
+    config_file = out / "runs" / "rc-c" / "config.json"
+    config = json.loads(config_file.read_text())
+    config["learner"]["lr"] = 0.5
+    config_file.write_text(json.dumps(config))
+    outcomes = reproduce(["rc-c"], out=out, backend="local", **TINY)
+    assert [o.status for o in outcomes] == ["done"]
+    assert json.loads(config_file.read_text())["learner"]["lr"] == 0.001
+    assert _per_seed(out)["rc-c"] == _per_seed(local_run)["rc-c"]
 
 
 def test_report_rebuild_gives_the_same_results(local_run: Path, tmp_path: Path) -> None:
