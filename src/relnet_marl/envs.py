@@ -21,11 +21,13 @@ _OPTIONS: dict[str, Callable[[EnvConfig], dict[str, Any]]] = {
 }
 
 # Training budgets (episodes per seed) used when the run does not name one. Measured:
-# RC converges in every seed by ~800 episodes with the defaults; Switch-2 by ~2700 with
-# full observability and target copies every 20 episodes (tests/test_marl_learning.py),
-# slower with the paper's 200. The other grid budgets are the paper's; Switch-3/4 are
-# the paper's frozen-RA-VDN length, not measured here.
-SWITCH_EPISODES = {2: 3000, 3: 10000, 4: 10000}
+# RC converges in every seed by ~800 episodes with the defaults. Switch-2 (full
+# observability, target copies every 20 episodes): who crosses first is settled in every
+# seed by ~2700 episodes, but the second agent's exact timing (graph c: blue 3.9, not
+# 3.8) only by ~4000 (10 seeds, 6000 episodes: exact in all from episode 4000 on; with
+# 3000 episodes, in 5 of 10). The other grid budgets are the paper's; Switch-3/4 are the
+# paper's frozen-RA-VDN length.
+SWITCH_EPISODES = {2: 6000, 3: 10000, 4: 10000}
 GRID_EPISODES = {"rc": 1500, "rc_rm": 25000, "drc_rm": 40000, "rc_bc": 10000}
 
 
