@@ -26,10 +26,13 @@ RC_EPISODES = 1200
 # waiting for blue is learnt far more slowly than a test can afford.
 SWITCH = {"env.full_observable": True, "learner.target_every": 20, "run.seeds": "0,1,2,3"}
 SWITCH_EPISODES = 3000
+# Graph (c): red first is settled by ~2700 episodes, blue's exact timing behind it (3.9,
+# stepping into the cell red leaves; 3.8 is one step late) only by ~3500 (seeds 0-3).
+SWITCH_C_EPISODES = 6000
 
 RUNS = {  # the long ones first, so both cores stay busy
+    ("switch", "c"): {**SWITCH, "run.episodes": SWITCH_C_EPISODES, "reward.graph": "c"},
     ("switch", "b"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "b"},
-    ("switch", "c"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "c"},
     ("switch", "qmix"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "mixer.name": "qmix_bounded"},
     ("rc", "b"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "b"},
     ("rc", "c"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "c"},
@@ -86,14 +89,15 @@ def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
 ) -> None:
     """Graph (b) makes blue cross first, (c) red, in every seed, as the solver's optimum says.
 
-    The agent that crosses first gets exactly 4.4 (6 steps, then the goal); the other one
-    reaches the optimum's return or misses it by at most one step (0.1).
+    The agent that crosses first gets 4.4 (6 steps, then the goal); the other one exactly
+    the optimum's return: (b) red 3.8, (c) blue 3.9, which needs blue to step into each
+    cell in the step red leaves it (red is resolved first).
     """
     assert _optimum(RUNS["switch", graph]) == expected
     final = finals["switch", graph]
     assert final[first]["per_seed"] == pytest.approx([4.4] * 4), final
     for agent, value in expected.items():
-        assert all(value - 0.1 - 1e-6 <= v <= value + 1e-6 for v in final[agent]["per_seed"]), final
+        assert final[agent]["per_seed"] == pytest.approx([value] * 4), final
 
 
 def test_qmix_on_switch_reaches_the_collective_optimum_in_every_seed(finals) -> None:
