@@ -27,9 +27,11 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
     assert committed
     cache: dict = {}
     for exp_id, result in committed.items():
-        summary = json.loads((RESULTS / "runs" / exp_id / "summary.json").read_text())
+        run = RESULTS / "runs" / exp_id
+        summary = json.loads((run / "summary.json").read_text())
         assert summary["seeds"] == list(range(10))
-        assert summary["episodes"] == EXPERIMENTS[exp_id].episodes
+        preset = EXPERIMENTS[exp_id].config(tuple(summary["seeds"])).to_dict()
+        assert json.loads((run / "config.json").read_text()) == preset, f"{exp_id}: stale preset"
         assert experiment_result(EXPERIMENTS[exp_id], summary, cache) == result
         assert (RESULTS / "figures" / f"{exp_id}.png").exists()
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()
