@@ -133,12 +133,14 @@ PRESETS: dict[str, RelationalGraph] = {
     "e": _with_loops(_THREE, [("blue", "red", 1.0), ("green", "red", 1.0)], "e"),
     "f": _with_loops(_THREE, [("red", "blue", 1.0), ("green", "blue", 1.0)], "f"),
     # (g) crossing order green, blue, red: red defers to both others (its own
-    # self-loop only 0.1) and blue to green, c = (0.1, 2, 3).
+    # self-loop only 0.2) and blue to green, c = (0.2, 2, 3). The solver gives that
+    # order for a red self-loop up to 0.2 (0.3 lets red go second); the largest one
+    # is used, as red's incentive to cross last is this weight times its goal reward.
     "g": _with_loops(
         _THREE,
         [("red", "blue", 1.0), ("red", "green", 1.0), ("blue", "green", 1.0)],
         "g",
-        loop={"red": 0.1},
+        loop={"red": 0.2},
     ),
     # 4 agents. (h) = VDN; (i) every agent gives importance to yellow, c = (1, 1, 1, 4).
     "h": self_loops(_FOUR, "h"),
