@@ -82,17 +82,33 @@ def test_finished_runs_are_kept(local_run: Path) -> None:
     assert (local_run / "runs" / "rc-c" / "summary.json").stat().st_mtime_ns == before
 
 
-def test_a_finished_run_of_another_config_is_rerun(local_run: Path, tmp_path: Path) -> None:
-    """A run made under an older preset (here: another learning rate) is stale, not kept."""
+def _stale_config(run: Path) -> None:
+    config = json.loads((run / "config.json").read_text())
+    config["learner"]["lr"] = 0.5
+    (run / "config.json").write_text(json.dumps(config))
+
+
+def _stale_graph(run: Path) -> None:
+    graph = json.loads((run / "graph.json").read_text())
+    graph["edges"] = [[i, j, w / 2] for i, j, w in graph["edges"]]
+    (run / "graph.json").write_text(json.dumps(graph))
+
+
+@pytest.mark.parametrize("make_stale", [_stale_config, _stale_graph])
+def test_a_finished_run_of_an_older_preset_is_rerun(
+    local_run: Path, tmp_path: Path, make_stale
+) -> None:
+    """A run made under an older preset (another learning rate; other graph weights under
+    the same graph name) is stale, not kept."""
     out = tmp_path / "paper"
     shutil.copytree(local_run / "runs" / "rc-c", out / "runs" / "rc-c")
-    config_file = out / "runs" / "rc-c" / "config.json"
-    config = json.loads(config_file.read_text())
-    config["learner"]["lr"] = 0.5
-    config_file.write_text(json.dumps(config))
+    make_stale(out / "runs" / "rc-c")
     outcomes = reproduce(["rc-c"], out=out, backend="local", **TINY)
     assert [o.status for o in outcomes] == ["done"]
-    assert json.loads(config_file.read_text())["learner"]["lr"] == 0.001
+    for name in ("config.json", "graph.json"):
+        assert (out / "runs" / "rc-c" / name).read_bytes() == (
+            local_run / "runs" / "rc-c" / name
+        ).read_bytes()
     assert _per_seed(out)["rc-c"] == _per_seed(local_run)["rc-c"]
 
 

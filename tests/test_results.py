@@ -10,7 +10,7 @@ import pytest
 
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import experiment_result, markdown
-from relnet_marl.runner import Trainer
+from relnet_marl.runner import Trainer, config_graph
 
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "paper"
 pytestmark = pytest.mark.skipif(
@@ -32,6 +32,8 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
         assert summary["seeds"] == list(range(10))
         preset = EXPERIMENTS[exp_id].config(tuple(summary["seeds"])).to_dict()
         assert json.loads((run / "config.json").read_text()) == preset, f"{exp_id}: stale preset"
+        graph = config_graph(EXPERIMENTS[exp_id].config(tuple(summary["seeds"]))).to_dict()
+        assert json.loads((run / "graph.json").read_text()) == graph, f"{exp_id}: stale graph"
         assert experiment_result(EXPERIMENTS[exp_id], summary, cache) == result
         assert (RESULTS / "figures" / f"{exp_id}.png").exists()
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()

@@ -34,7 +34,7 @@ from pathlib import Path
 from relnet_marl.config import TrainConfig
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
-from relnet_marl.runner import Trainer, write_atomic
+from relnet_marl.runner import Trainer, config_graph, write_atomic
 
 BACKENDS = ("local", "ray")
 MAX_RETRIES = 3
@@ -48,15 +48,21 @@ class Outcome:
     error: str = ""
 
 
-def is_finished(run_dir: Path, config: TrainConfig) -> bool:
-    """A complete run (it has a summary) of exactly this config: a preset changed since
-    (a new setting, another budget or seed list) makes it stale, and it is rerun."""
+def is_current(run_dir: Path, config: TrainConfig) -> bool:
+    """The run directory was made with exactly this config and graph. A preset changed
+    since (a setting, the budget, the seeds, or graph weights under the same name) makes
+    it stale: it is neither kept nor resumed, but trained again."""
     try:
-        json.loads((run_dir / "summary.json").read_text())
         saved = json.loads((run_dir / "config.json").read_text())
+        graph = json.loads((run_dir / "graph.json").read_text())
     except (OSError, json.JSONDecodeError):
         return False
-    return saved == config.to_dict()
+    return saved == config.to_dict() and graph == config_graph(config).to_dict()
+
+
+def is_finished(run_dir: Path, config: TrainConfig) -> bool:
+    """A complete run (it has a summary) of the current preset."""
+    return (run_dir / "summary.json").is_file() and is_current(run_dir, config)
 
 
 def _config(exp_id: str, seeds: Sequence[int], episodes: int | None) -> TrainConfig:
@@ -71,9 +77,8 @@ def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir
     returns the episode it resumed from (0: trained from scratch)."""
     config, run_dir = _config(exp_id, seeds, episodes), Path(run_dir)
     try:
-        saved = json.loads((run_dir / "config.json").read_text())
-        trainer = Trainer.resume(run_dir) if saved == config.to_dict() else None
-    except (OSError, ValueError):  # no run, no checkpoint yet, or an unreadable one
+        trainer = Trainer.resume(run_dir) if is_current(run_dir, config) else None
+    except ValueError:  # no checkpoint yet, or an unreadable one
         trainer = None
     if trainer is not None:
         start = trainer.episode

@@ -162,6 +162,15 @@ class _EpisodeBuffers:
         }
 
 
+def config_graph(config: TrainConfig, agents: Sequence[str] | None = None) -> RelationalGraph:
+    """The relational graph a config names (a preset, a plugin or a file), over its agents;
+    without a graph, self-loops only (plain VDN)."""
+    agents = tuple(agents or make_core(config.env).agents)
+    spec = config.reward.graph
+    graph = resolve_graph(spec) if spec else self_loops(agents, "self-loops")
+    return graph.for_agents(agents)
+
+
 class Trainer:
     """A population of independent runs (one per seed) of a CTDE value-factorisation learner."""
 
@@ -172,10 +181,7 @@ class Trainer:
         self.config = config
         self.core = make_core(config.env)
         self.agents: tuple[str, ...] = tuple(self.core.agents)
-        if graph is None:
-            spec = config.reward.graph
-            graph = resolve_graph(spec) if spec else self_loops(self.agents, "self-loops")
-        self.graph = graph.for_agents(self.agents)
+        self.graph = (graph or config_graph(config, self.agents)).for_agents(self.agents)
         self.seeds = list(config.run.seeds)
         self.episodes = config.run.episodes or default_episodes(config.env)
         self.freeze_at = parse_freeze(config.run.freeze, self.agents, self.episodes)
