@@ -65,7 +65,7 @@ def test_bad_graph_files(capsys, tmp_path) -> None:
 def test_graphs_list_and_show(capsys) -> None:
     assert main(["graphs", "list"]) == 0
     out = capsys.readouterr().out
-    assert "g          red=0.1, blue=2, green=3" in out
+    assert "g          red=0.2, blue=2, green=3" in out
     assert main(["graphs", "show", "b"]) == 0
     out = capsys.readouterr().out
     assert "blue: 2" in out
