@@ -4,7 +4,9 @@ Each id names one setting: a world, a relational graph, a mixer, an episode budg
 and a freeze schedule. ``x-vdn`` is VDN (graph a, d or h: self-loops only); the
 letter is the graph preset (``relnet graphs show b``). The paper's budgets are used
 where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
-elsewhere the trainer's default budget for that world.
+elsewhere the trainer's default budget for that world, except switch3-g (20000: red,
+which must cross last on a weight of 0.2, crossed in 7 seeds of 10 by 10,000 episodes
+and in 8 by 20,000; the exact optimum in 4 and 6).
 
 Switch experiments deviate from the paper's stated settings in measured ways
 (``switch_settings``): agents observe every agent's position (ma-gym's v1), and
@@ -90,7 +92,11 @@ def switch_settings(n_agents: int, freeze_at: int | None = None) -> dict[str, An
 
 
 def _switch(
-    id_: str, graph: str, *paper: tuple[float, float], freeze_at: int | None = None
+    id_: str,
+    graph: str,
+    *paper: tuple[float, float],
+    freeze_at: int | None = None,
+    episodes: int | None = None,
 ) -> Experiment:
     """A Switch experiment; ``freeze_at``: the last agent (yellow) is frozen then."""
     n = len(paper)
@@ -101,7 +107,7 @@ def _switch(
         env="switch",
         n_agents=n,
         graph=graph,
-        episodes=SWITCH_EPISODES[n],
+        episodes=episodes or SWITCH_EPISODES[n],
         paper=dict(zip(agents, paper, strict=True)),
         settings=switch_settings(n, freeze_at),
         freeze=() if freeze_at is None else (f"{agents[-1]}@{freeze_at}",),
@@ -125,7 +131,7 @@ EXPERIMENTS: dict[str, Experiment] = {
         _switch("switch3-vdn", "d", (4.38, 0.04), (3.66, 0.04), (4.35, 0.02)),
         _switch("switch3-e", "e", (4.40, 0.00), (3.70, 0.00), (4.30, 0.00)),
         _switch("switch3-f", "f", (3.75, 0.03), (4.40, 0.00), (3.76, 0.07)),
-        _switch("switch3-g", "g", (3.13, 0.03), (3.78, 0.02), (4.40, 0.00)),
+        _switch("switch3-g", "g", (3.13, 0.03), (3.78, 0.02), (4.40, 0.00), episodes=20_000),
         _switch("switch4-vdn", "h", (3.70, 0.34), (3.78, 0.25), (3.77, 0.36), (3.80, 0.30)),
         _switch("switch4-i", "i", (3.43, 0.29), (3.61, 0.17), (3.54, 0.23), (4.34, 0.09)),
         _switch(
