@@ -30,10 +30,11 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
         run = RESULTS / "runs" / exp_id
         summary = json.loads((run / "summary.json").read_text())
         assert summary["seeds"] == list(range(10))
-        preset = EXPERIMENTS[exp_id].config(tuple(summary["seeds"])).to_dict()
-        assert json.loads((run / "config.json").read_text()) == preset, f"{exp_id}: stale preset"
-        graph = config_graph(EXPERIMENTS[exp_id].config(tuple(summary["seeds"]))).to_dict()
-        assert json.loads((run / "graph.json").read_text()) == graph, f"{exp_id}: stale graph"
+        preset = EXPERIMENTS[exp_id].config(tuple(summary["seeds"]))
+        config = json.loads((run / "config.json").read_text())
+        assert config == preset.to_dict(), f"{exp_id}: stale preset"
+        graph = json.loads((run / "graph.json").read_text())
+        assert graph == config_graph(preset).to_dict(), f"{exp_id}: stale graph"
         assert experiment_result(EXPERIMENTS[exp_id], summary, cache) == result
         assert (RESULTS / "figures" / f"{exp_id}.png").exists()
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()

@@ -83,11 +83,12 @@ def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, flo
 SWITCH_SETTINGS = {"env.full_observable": True, "learner.target_every": 20}
 
 
-def switch_settings(n_agents: int, freeze_at: int | None = None) -> dict[str, Any]:
-    """The measured Switch settings (see the module docstring) for ``n_agents``."""
+def switch_settings(n_agents: int, episodes: int, freeze_at: int | None = None) -> dict[str, Any]:
+    """The measured Switch settings (see the module docstring) for ``n_agents`` and a
+    budget of ``episodes``."""
     if n_agents == 2:
         return SWITCH_SETTINGS
-    fraction = 0.1 if freeze_at is None else 0.5 * freeze_at / SWITCH_EPISODES[n_agents]
+    fraction = 0.1 if freeze_at is None else 0.5 * freeze_at / episodes
     return {**SWITCH_SETTINGS, "exploration.anneal_fraction": fraction}
 
 
@@ -101,15 +102,16 @@ def _switch(
     """A Switch experiment; ``freeze_at``: the last agent (yellow) is frozen then."""
     n = len(paper)
     agents = ("red", "blue", "green", "yellow")[:n]
+    episodes = episodes or SWITCH_EPISODES[n]
     return Experiment(
         id=id_,
         table="II",
         env="switch",
         n_agents=n,
         graph=graph,
-        episodes=episodes or SWITCH_EPISODES[n],
+        episodes=episodes,
         paper=dict(zip(agents, paper, strict=True)),
-        settings=switch_settings(n, freeze_at),
+        settings=switch_settings(n, episodes, freeze_at),
         freeze=() if freeze_at is None else (f"{agents[-1]}@{freeze_at}",),
     )
 

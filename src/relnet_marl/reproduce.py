@@ -1,8 +1,8 @@
 """``relnet reproduce``: run the paper's experiments, locally or on a Ray cluster, then report.
 
 Each experiment is one population (all its seeds train together) in
-``OUT/runs/ID``. A finished run of exactly the requested config (preset, seeds and
-budget) is kept and skipped; an interrupted one resumes from its last
+``OUT/runs/ID``. A finished run of exactly the requested config and graph (preset,
+seeds and budget) is kept and skipped; an interrupted one resumes from its last
 checkpoint (bit-identical to an uninterrupted run); anything else is trained from
 scratch. One failing experiment does not stop the others: it is listed in the report.
 

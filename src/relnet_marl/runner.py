@@ -181,7 +181,9 @@ class Trainer:
         self.config = config
         self.core = make_core(config.env)
         self.agents: tuple[str, ...] = tuple(self.core.agents)
-        self.graph = (graph or config_graph(config, self.agents)).for_agents(self.agents)
+        self.graph = (
+            config_graph(config, self.agents) if graph is None else graph.for_agents(self.agents)
+        )
         self.seeds = list(config.run.seeds)
         self.episodes = config.run.episodes or default_episodes(config.env)
         self.freeze_at = parse_freeze(config.run.freeze, self.agents, self.episodes)
