@@ -97,7 +97,14 @@ def test_train_writes_a_run_that_eval_reads(capsys, tmp_path) -> None:
     assert summary["seeds"] == [0, 1]
     assert summary["episodes"] == 3
     resolved = json.loads((out / "config.json").read_text())
-    assert resolved["learner"] == {"lr": 0.002, "gamma": 0.9, "grad_steps": 10, "target_every": 200}
+    assert resolved["learner"] == {
+        "lr": 0.002,
+        "gamma": 0.9,
+        "grad_steps": 10,
+        "target_every": 200,
+        "grad_clip": None,
+        "double_q": False,
+    }
     assert resolved["run"]["freeze"] == ["red@1"]
     assert resolved["run"]["test_every"] == 2
     assert "red" in printed

@@ -139,11 +139,10 @@ def _batch(seed: int = 0) -> dict[str, torch.Tensor]:
     }
 
 
-def _learner(graph: str = "b", gamma: float = 0.9) -> Learner:
+def _learner(graph: str = "b", gamma: float = 0.9, mixer: str = "vdn", **config: object) -> Learner:
     net = _net()
-    mixer = MIXERS.get("vdn")(_spec())
     agg = AGGREGATORS.get("relational")(PRESETS[graph])
-    return Learner(net, mixer, agg, LearnerConfig(gamma=gamma))
+    return Learner(net, MIXERS.get(mixer)(_spec(mixer)), agg, LearnerConfig(gamma=gamma, **config))
 
 
 def test_td_target_by_hand() -> None:
@@ -156,6 +155,53 @@ def test_td_target_by_hand() -> None:
     reward = batch["reward"][..., 0] + 2 * batch["reward"][..., 1]  # graph b: c = (1, 2)
     alive = batch["next_alive"].any(-1)
     torch.testing.assert_close(y[..., 0], reward + 0.9 * alive * bootstrap)
+
+
+def test_double_q_evaluates_the_online_choice_with_the_target_network() -> None:
+    learner, batch = _learner(double_q=True), _batch()
+    batch["next_mask"][..., 0] = True
+    plain = _learner()
+    torch.testing.assert_close(learner.td_target(batch), plain.td_target(batch))  # same nets
+    for one in (learner, plain):
+        one.net.flat_P.add_(0.3 * torch.randn(one.net.n_params, generator=torch.Generator()))
+    double_y, max_y = learner.td_target(batch), plain.td_target(batch)
+    obs, mask = batch["next_obs"].transpose(1, 2), batch["next_mask"].transpose(1, 2)
+    pick_SAB1 = learner.net(obs).masked_fill(~mask, -torch.inf).argmax(3, keepdim=True)
+    q_SBA = learner.target_net(obs).gather(3, pick_SAB1).squeeze(3).transpose(1, 2)
+    reward = batch["reward"][..., 0] + 2 * batch["reward"][..., 1]
+    alive = batch["next_alive"]
+    expected = reward + 0.9 * alive.any(-1) * (q_SBA * alive).sum(-1)
+    torch.testing.assert_close(double_y[..., 0], expected)
+    assert (double_y <= max_y + 1e-6).all()
+    assert (double_y < max_y - 1e-3).any()
+
+
+def test_gradient_clipping_is_per_seed() -> None:
+    """Seed 0's large gradient is scaled down to the bound; the others', below it, are not.
+
+    Adam's first step does not depend on the gradient's scale, so the parameters are
+    compared after later steps whose clipping factors differ."""
+    batch = _batch()
+    batch["reward"][0] *= 100.0
+    clipped, free = _learner(mixer="qmix", grad_clip=10.0), _learner(mixer="qmix")
+    clipped.update(batch)
+    free.update(batch)
+
+    def norm_S(learner: Learner) -> torch.Tensor:
+        grads = [
+            *learner.net.views(learner.net.flat_P.grad),
+            *(p.grad for p in learner.mixer_params),
+        ]
+        return sum(g.reshape(S, -1).square().sum(1) for g in grads).sqrt()
+
+    assert norm_S(free)[0] > 10.0 > norm_S(free)[1:].max()
+    assert norm_S(clipped)[0] == pytest.approx(10.0, rel=1e-4)
+    for seed in (1, 2):
+        clipped.update(_batch(seed))
+        free.update(_batch(seed))
+    for c, f in zip(clipped.net.parameters(), free.net.parameters(), strict=True):
+        assert torch.equal(c[1:], f[1:])
+        assert not torch.equal(c[0], f[0])
 
 
 def test_seeds_learn_independently() -> None:

@@ -112,6 +112,18 @@ def test_a_finished_run_of_an_older_preset_is_rerun(
     assert _per_seed(out)["rc-c"] == _per_seed(local_run)["rc-c"]
 
 
+def test_a_run_from_before_a_new_config_field_is_kept(local_run: Path, tmp_path: Path) -> None:
+    """A field added since (here ``learner.grad_clip``, at its default) is no change."""
+    out = tmp_path / "paper"
+    shutil.copytree(local_run / "runs" / "rc-c", out / "runs" / "rc-c")
+    config_file = out / "runs" / "rc-c" / "config.json"
+    config = json.loads(config_file.read_text())
+    del config["learner"]["grad_clip"]
+    config_file.write_text(json.dumps(config))
+    outcomes = reproduce(["rc-c"], out=out, backend="local", **TINY)
+    assert [o.status for o in outcomes] == ["kept"]
+
+
 def test_report_rebuild_gives_the_same_results(local_run: Path, tmp_path: Path) -> None:
     before = json.loads((local_run / "results.json").read_text())
     (local_run / "results.json").unlink()

@@ -10,7 +10,8 @@ import pytest
 
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import experiment_result, markdown
-from relnet_marl.runner import Trainer, config_graph
+from relnet_marl.reproduce import is_current
+from relnet_marl.runner import Trainer
 
 RESULTS = Path(__file__).resolve().parents[1] / "results" / "paper"
 pytestmark = pytest.mark.skipif(
@@ -31,10 +32,7 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
         summary = json.loads((run / "summary.json").read_text())
         assert summary["seeds"] == list(range(10))
         preset = EXPERIMENTS[exp_id].config(tuple(summary["seeds"]))
-        config = json.loads((run / "config.json").read_text())
-        assert config == preset.to_dict(), f"{exp_id}: stale preset"
-        graph = json.loads((run / "graph.json").read_text())
-        assert graph == config_graph(preset).to_dict(), f"{exp_id}: stale graph"
+        assert is_current(run, preset), f"{exp_id}: made with an older preset or graph"
         assert experiment_result(EXPERIMENTS[exp_id], summary, cache) == result
         assert (RESULTS / "figures" / f"{exp_id}.png").exists()
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()

@@ -88,6 +88,12 @@ class LearnerConfig:
     """Gradient steps after each training episode."""
     target_every: int = 200
     """Copy the online networks into the target networks every this many episodes."""
+    grad_clip: float | None = None
+    """Max per-seed gradient L2 norm (over that seed's agent and mixer parameters);
+    None = no clipping."""
+    double_q: bool = False
+    """Double Q-learning in the TD target: the online networks pick each agent's next
+    action, the target networks evaluate it (pymarl's QMIX)."""
 
 
 @dataclass

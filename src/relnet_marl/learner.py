@@ -40,6 +40,15 @@ def greedy_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
     return q_SABK.amax(3).transpose(1, 2)
 
 
+def double_q(
+    net: AgentNetworks, target: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
+) -> torch.Tensor:
+    """``q_SBA``: the target network's Q-value of the online network's best allowed action."""
+    q_SABK = net(obs_SBAO.transpose(1, 2)).masked_fill(~mask_SBAK.transpose(1, 2), -torch.inf)
+    best_SAB1 = q_SABK.argmax(3, keepdim=True)
+    return target(obs_SBAO.transpose(1, 2)).gather(3, best_SAB1).squeeze(3).transpose(1, 2)
+
+
 class Learner:
     """Online and target networks (agents and mixer) and their optimiser.
 
@@ -73,7 +82,12 @@ class Learner:
         """
         with torch.no_grad():
             alive_next = batch["next_alive"]
-            q_next_SBA = greedy_q(self.target_net, batch["next_obs"], batch["next_mask"])
+            if self.config.double_q:
+                q_next_SBA = double_q(
+                    self.net, self.target_net, batch["next_obs"], batch["next_mask"]
+                )
+            else:
+                q_next_SBA = greedy_q(self.target_net, batch["next_obs"], batch["next_mask"])
             q_next_SBA = torch.where(alive_next, q_next_SBA, 0.0)
             q_tot_next_SBH = self.target_mixer(q_next_SBA, alive_next, batch["next_state"])
             reward_SBH, alive_SBH = self.mixer.reduce(self.aggregator(batch["reward"]), alive_next)
@@ -106,6 +120,8 @@ class Learner:
             3, action_SAB1, dq_SBA.transpose(1, 2)[..., None]
         )
         self.net.backward(inputs, dq_SABK, self.net.flat_P.grad)
+        if self.config.grad_clip is not None:
+            self._clip_per_seed(mixer_grads, self.config.grad_clip)
         for p, g in zip(self.mixer_params, mixer_grads, strict=True):
             p.grad = g
         self.optimizer.step()
@@ -113,6 +129,20 @@ class Learner:
             mask_P, snapshot_P = self._frozen
             torch.where(mask_P, snapshot_P, self.net.flat_P, out=self.net.flat_P)
         return loss_S.detach()
+
+    def _clip_per_seed(self, mixer_grads: list[torch.Tensor], max_norm: float) -> None:
+        """Scale each seed's gradient (agent networks' and mixer's, in place) so that its
+        L2 norm is at most ``max_norm``, like ``clip_grad_norm_`` but seed by seed."""
+        S = self.net.n_seeds
+        agent_grads = [g.view(S, -1) for g in self.net.views(self.net.flat_P.grad)]
+        for g in mixer_grads:
+            assert g.shape[0] == S, ("mixer parameters need a leading seed dim", tuple(g.shape))
+        sq_S = sum(g.reshape(S, -1).square().sum(1) for g in [*agent_grads, *mixer_grads])
+        scale_S = (max_norm / (sq_S.sqrt() + 1e-6)).clamp(max=1.0)
+        for g in agent_grads:
+            g.mul_(scale_S.view(S, 1))
+        for g in mixer_grads:
+            g.mul_(scale_S.view(S, *[1] * (g.dim() - 1)))
 
     def sync_target(self) -> None:
         """Copy the online networks into the target networks."""

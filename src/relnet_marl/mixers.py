@@ -156,7 +156,9 @@ class BoundedQMixer(QMixer):
     ``dQ_tot / dQ_i`` grows to 5-15, so the 0.1-0.3 differences between an agent's
     Q-values that decide who waits in the corridor drown, and the agents deadlock.
     Bounding the slope keeps the agents' Q-values on the team value's scale. Tried for
-    reference QMIX without reaching the optimum: gradient clipping, double-Q, batch 128,
+    reference QMIX without reaching the optimum in every seed: per-seed gradient clipping
+    at 10 (``learner.grad_clip``), double Q-learning (``learner.double_q``), both, both
+    with pymarl's RMSprop at lr 5e-4, batch 128,
     learning rates 1e-4 to 1e-3, a mixer-only learning rate of 1e-4, hyper-network
     output layers initialised 10x smaller, one-layer hyper-networks with ReLU mixing.
     """

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ConfigError, TrainConfig
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.runner import Trainer, config_graph, write_atomic
@@ -51,13 +51,15 @@ class Outcome:
 def is_current(run_dir: Path, config: TrainConfig) -> bool:
     """The run directory was made with exactly this config and graph. A preset changed
     since (a setting, the budget, the seeds, or graph weights under the same name) makes
-    it stale: it is neither kept nor resumed, but trained again."""
+    it stale: it is neither kept nor resumed, but trained again. A config field added
+    since the run is read at its default, which by convention is the behaviour from
+    before the field existed, so a new option does not invalidate finished runs."""
     try:
-        saved = json.loads((run_dir / "config.json").read_text())
+        saved = TrainConfig.from_dict(json.loads((run_dir / "config.json").read_text()))
         graph = json.loads((run_dir / "graph.json").read_text())
-    except (OSError, json.JSONDecodeError):
+    except (OSError, json.JSONDecodeError, ConfigError):
         return False
-    return saved == config.to_dict() and graph == config_graph(config).to_dict()
+    return saved == config and graph == config_graph(config).to_dict()
 
 
 def is_finished(run_dir: Path, config: TrainConfig) -> bool:

@@ -108,6 +108,10 @@ def validate(config: TrainConfig) -> None:
         (lrn.grad_steps >= 0, f"learner.grad_steps must be >= 0, got {lrn.grad_steps}"),
         (lrn.target_every > 0, f"learner.target_every must be positive, got {lrn.target_every}"),
         (lrn.lr > 0, f"learner.lr must be positive, got {lrn.lr}"),
+        (
+            lrn.grad_clip is None or lrn.grad_clip > 0,
+            f"learner.grad_clip must be positive or none, got {lrn.grad_clip}",
+        ),
         (0.0 <= lrn.gamma <= 1.0, f"learner.gamma must be in [0, 1], got {lrn.gamma}"),
         (0.0 <= exp.eps_end <= 1.0 and 0.0 <= exp.eps_start <= 1.0, "epsilons must be in [0, 1]"),
         (0.0 < exp.anneal_fraction <= 1.0, "exploration.anneal_fraction must be in (0, 1]"),
