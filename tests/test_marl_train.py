@@ -50,6 +50,18 @@ def test_same_config_and_seeds_are_bit_identical(mixer: str) -> None:
     assert not torch.equal(_params(other)[0], runs[0][0][0])
 
 
+def test_a_seed_trains_the_same_alone_and_in_a_population() -> None:
+    """Seed 2 alone and beside seeds 0 and 1: the same numbers, bit for bit (so a result
+    does not depend on how many seeds were run with it)."""
+    alone = Trainer(_config(run__seeds="2", reward__graph="b", run__episodes=60))
+    together = Trainer(_config(run__seeds="0,1,2", reward__graph="b", run__episodes=60))
+    alone_summary, together_summary = alone.train(), together.train()
+    for a, t in zip(_params(alone), _params(together), strict=True):
+        assert torch.equal(a[0], t[2])
+    for agent, final in alone_summary["final"].items():
+        assert final["per_seed"] == together_summary["final"][agent]["per_seed"][2:]
+
+
 def test_vdn_with_relational_graph_a_is_exactly_the_plain_sum() -> None:
     relational = Trainer(_config(reward__graph="a", reward__aggregator="relational"))
     plain = Trainer(_config(reward__aggregator="sum"))

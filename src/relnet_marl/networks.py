@@ -61,13 +61,22 @@ def stacked_linear(
     return y.view(S, G, N, n_out)
 
 
+_ALIGN = 64
+"""The flat buffer is padded to a multiple of this many elements. The fused Adam step
+runs SIMD over the buffer and finishes the last ``len % vector width`` elements with
+scalar code that rounds differently, so without padding the last seed's final biases
+depended on how many seeds share the buffer: a seed trained alone drifted (by 1e-9
+after a few hundred updates, then diverged) from the same seed in a population. 64
+covers vector widths up to 512 bits."""
+
+
 class AgentNetworks(nn.Module):
     """Q-value MLPs for S seeds x A agents: ``obs_SABO -> q_SABK``, with a hand-written backward.
 
     With ``shared=True`` all agents of a seed use one network (G = 1) and a one-hot
     agent id is appended to each observation, so the agents can still act differently.
 
-    All parameters are views of one flat buffer ``flat_P`` (P = number of parameters),
+    All parameters are views of one flat buffer ``flat_P`` (P parameters, padded),
     so that the optimiser updates the whole population in one fused call over a single
     tensor, and freezing or copying to a target network is one operation. The
     parameters do not require grad: autograd's per-op bookkeeping costs more than the
@@ -99,7 +108,9 @@ class AgentNetworks(nn.Module):
     def _flatten(self) -> None:
         """Move every parameter into one new flat buffer and make the parameters its views."""
         params = list(self.parameters())
-        self.flat_P = torch.cat([p.detach().reshape(-1) for p in params])
+        used = [p.detach().reshape(-1) for p in params]
+        padding = torch.zeros(self.n_params - sum(u.numel() for u in used))
+        self.flat_P = torch.cat([*used, padding])
         for p, view in zip(params, self.views(self.flat_P), strict=True):
             p.data = view.view(p.shape)
             p.requires_grad_(False)
@@ -119,8 +130,10 @@ class AgentNetworks(nn.Module):
 
     @property
     def n_params(self) -> int:
+        """The flat buffer's length: every parameter, padded to a multiple of ``_ALIGN``."""
         SG = self.n_seeds * self.groups
-        return sum(SG * (i + 1) * o for i, o in itertools.pairwise(self.widths))
+        used = sum(SG * (i + 1) * o for i, o in itertools.pairwise(self.widths))
+        return -(-used // _ALIGN) * _ALIGN
 
     def clone(self) -> AgentNetworks:
         """An independent copy with its own flat buffer (a plain deepcopy would clone each
