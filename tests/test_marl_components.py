@@ -233,3 +233,14 @@ def test_frozen_agents_stop_changing_and_others_keep_learning() -> None:
 def test_freezing_shared_parameters_is_refused() -> None:
     with pytest.raises(ValueError, match="per-agent"):
         _net(shared=True).agent_mask([0])
+
+
+def test_frozen_agents_do_not_count_in_the_clipped_norm() -> None:
+    learner, batch = _learner(grad_clip=1e-3), _batch()
+    learner.freeze([1])
+    learner.update(batch)
+    grads = learner.net.views(learner.net.flat_P.grad)
+    agent1 = sum(g.view(S, A, -1)[:, 1].square().sum() for g in grads)
+    seed_norms = sum(g.view(S, A, -1).square().sum((1, 2)) for g in grads).sqrt()
+    assert agent1 == 0.0
+    assert seed_norms == pytest.approx([1e-3] * S, rel=1e-4)

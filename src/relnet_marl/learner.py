@@ -132,8 +132,11 @@ class Learner:
 
     def _clip_per_seed(self, mixer_grads: list[torch.Tensor], max_norm: float) -> None:
         """Scale each seed's gradient (agent networks' and mixer's, in place) so that its
-        L2 norm is at most ``max_norm``, like ``clip_grad_norm_`` but seed by seed."""
+        L2 norm is at most ``max_norm``, like ``clip_grad_norm_`` but seed by seed.
+        Frozen agents' gradients are never applied, so they do not count."""
         S = self.net.n_seeds
+        if self._frozen is not None:
+            self.net.flat_P.grad.masked_fill_(self._frozen[0], 0.0)
         agent_grads = [g.view(S, -1) for g in self.net.views(self.net.flat_P.grad)]
         for g in mixer_grads:
             assert g.shape[0] == S, ("mixer parameters need a leading seed dim", tuple(g.shape))
