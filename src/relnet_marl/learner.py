@@ -33,20 +33,22 @@ def chosen_q(net: AgentNetworks, obs_SBAO: torch.Tensor, action_SBA: torch.Tenso
     return q_SABK.gather(3, action_SBA.transpose(1, 2).unsqueeze(3)).squeeze(3).transpose(1, 2)
 
 
+def allowed_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor) -> torch.Tensor:
+    """``q_SABK`` with the actions an agent may not take at ``-inf``."""
+    return net(obs_SBAO.transpose(1, 2)).masked_fill(~mask_SBAK.transpose(1, 2), -torch.inf)
+
+
 def greedy_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor) -> torch.Tensor:
     """``q_SBA``: each agent's highest Q-value over its allowed actions."""
-    q_SABK = net(obs_SBAO.transpose(1, 2))
-    q_SABK = q_SABK.masked_fill(~mask_SBAK.transpose(1, 2), -torch.inf)
-    return q_SABK.amax(3).transpose(1, 2)
+    return allowed_q(net, obs_SBAO, mask_SBAK).amax(3).transpose(1, 2)
 
 
 def double_q(
     net: AgentNetworks, target: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
 ) -> torch.Tensor:
     """``q_SBA``: the target network's Q-value of the online network's best allowed action."""
-    q_SABK = net(obs_SBAO.transpose(1, 2)).masked_fill(~mask_SBAK.transpose(1, 2), -torch.inf)
-    best_SAB1 = q_SABK.argmax(3, keepdim=True)
-    return target(obs_SBAO.transpose(1, 2)).gather(3, best_SAB1).squeeze(3).transpose(1, 2)
+    best_SBA = allowed_q(net, obs_SBAO, mask_SBAK).argmax(3).transpose(1, 2)
+    return chosen_q(target, obs_SBAO, best_SBA)
 
 
 class Learner:
