@@ -39,10 +39,13 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert switch.env.full_observable
     assert switch.learner.target_every == 20
     assert switch.run.seeds == (0, 1)
-    assert switch.exploration.anneal_fraction == 0.1
-    assert EXPERIMENTS["switch2-b"].config(seeds=(0,)).exploration.anneal_fraction == 0.3
-    frozen = EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,)).exploration
-    assert frozen.anneal_fraction * 10_000 == pytest.approx(500)  # greedy well before the freeze
+    assert switch.exploration.anneal_fraction * 20_000 == pytest.approx(400)
+    assert switch.learner.lr == 5e-4
+    switch2 = EXPERIMENTS["switch2-b"].config(seeds=(0,))
+    assert (switch2.exploration.anneal_fraction, switch2.learner.lr) == (0.3, 1e-3)
+    frozen = EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,))
+    assert frozen.exploration.anneal_fraction * 10_000 == pytest.approx(500)  # greedy before
+    assert frozen.learner.lr == 5e-4
     assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
 
 

@@ -5,19 +5,22 @@ and a freeze schedule. ``x-vdn`` is VDN (graph a, d or h: self-loops only); the
 letter is the graph preset (``relnet graphs show b``). The paper's budgets are used
 where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
 elsewhere the trainer's default budget for that world, except switch3-g (20000: red,
-which must cross last on a weight of 0.2, crossed in 7 seeds of 10 by 10,000 episodes
-and in 8 by 20,000; the exact optimum in 4 and 6).
+which must cross last on a weight of 0.2, first crossed between episodes 3950 and 9100
+and was across in 9 seeds of 10 at episode 10,000, in all 10 at 20,000).
 
 Switch experiments deviate from the paper's stated settings in measured ways
 (``switch_settings``): agents observe every agent's position (ma-gym's v1), and
 targets are copied every 20 episodes. With own-position observations and a copy
 every 200 episodes, RA-VDN (b) on Switch-2 learnt nothing in 1800 episodes; with
 these two changes every seed reached the optimum by episode 2700. With 3 and 4
-agents, epsilon also reaches its floor after the first 10% of the budget instead of
-30%: a random move of any one agent blocks the bridge for all, so little is learnt
-while epsilon is high (switch3-g, seeds 0-3: blue and green optimal by episode 3000
-instead of ~8000). The frozen experiment anneals over the first 500 episodes, so
-that the agent frozen at episode 1000 has been trained greedily before it is frozen.
+agents, epsilon also reaches its floor after the first 400 episodes (instead of 30%
+of the budget) and the learning rate is 5e-4 (instead of 1e-3). A random move of any
+one agent blocks the bridge for all, so little is learnt while epsilon is high; and
+the two together decide which crossing order a seed settles into: on switch3-e the
+four seeds of ten that held the wrong order with 1e-3 and a 1000-episode anneal all
+found the optimum with both changes, one with either change alone. The frozen
+experiment anneals over the first 500 episodes, so that the agent frozen at episode
+1000 has been trained greedily before it is frozen.
 """
 
 from __future__ import annotations
@@ -88,8 +91,8 @@ def switch_settings(n_agents: int, episodes: int, freeze_at: int | None = None) 
     budget of ``episodes``."""
     if n_agents == 2:
         return SWITCH_SETTINGS
-    fraction = 0.1 if freeze_at is None else 0.5 * freeze_at / episodes
-    return {**SWITCH_SETTINGS, "exploration.anneal_fraction": fraction}
+    anneal = 400 if freeze_at is None else freeze_at // 2
+    return {**SWITCH_SETTINGS, "learner.lr": 5e-4, "exploration.anneal_fraction": anneal / episodes}
 
 
 def _switch(
