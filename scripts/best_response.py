@@ -1,0 +1,97 @@
+"""Is a trained team's greedy joint policy person-by-person optimal?
+
+For each agent, with the other agents fixed to their greedy policies, this solves that
+agent's own MDP exactly (every time-free state reachable from the start, backward
+induction over the horizon, the run's team reward ``sum_j c_j r_j``) and prints how much
+its best response would gain over its greedy policy. A seed where no agent gains is at
+an equilibrium of the team game: decentralised greedy agents (VDN's per-agent argmax)
+can settle there even when its team value is below the joint optimum (``relnet solve``).
+
+    python scripts/best_response.py RUN_DIR     # a run directory with its checkpoint
+
+Switch runs without the clock only: the greedy policies must not depend on time.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from relnet_envs.core import VectorCore
+from relnet_marl.runner import Trainer
+
+Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def greedy_BA(trainer: Trainer, seed: int, obs_BAO: np.ndarray, mask_BAK: np.ndarray):
+    """Seed ``seed``'s greedy allowed action of every agent in every state of the batch."""
+    x_SABO = (
+        torch.from_numpy(obs_BAO).float().transpose(0, 1).expand(len(trainer.seeds), -1, -1, -1)
+    )
+    with torch.inference_mode():
+        q_ABK = trainer.learner.net(x_SABO.contiguous())[seed].numpy()
+    return np.where(mask_BAK, q_ABK.transpose(1, 0, 2), -np.inf).argmax(2)
+
+
+def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, gamma: float):
+    """``(best response, greedy)`` team values from the start for ``agent``, the others
+    following ``policy`` (states ``obs_BAO``, ``mask_BAK`` -> actions ``act_BA``)."""
+    K = core.n_actions
+    frontier = core.encode(core.reset(1))
+    index = {int(frontier[0]): 0}
+    rows = []  # per transition: state, next key, live, team reward, allowed, greedy
+    while len(frontier):
+        state = core.decode(frontier)
+        mask_BAK = core.action_mask(state)
+        act_BA = policy(core.observe(state), mask_BAK)
+        joint = np.repeat(act_BA, K, axis=0)
+        joint[:, agent] = np.tile(np.arange(K), len(frontier))
+        nxt, result = core.step(core.decode(np.repeat(frontier, K)), joint)
+        live = ~nxt.done_BA.all(axis=1)
+        code = core.encode(nxt)
+        own_BK = mask_BAK[:, agent]
+        allowed = (own_BK | ~own_BK.any(axis=1, keepdims=True)).reshape(-1)  # finished: ignored
+        greedy = joint[:, agent] == np.repeat(act_BA[:, agent], K)
+        fresh = []
+        for j, key in enumerate(code.tolist()):
+            if live[j] and key not in index:
+                index[key] = len(index)
+                fresh.append(key)
+            src = index[int(frontier[j // K])]
+            rows.append((src, key, live[j], result.reward_BA[j] @ c_A, allowed[j], greedy[j]))
+        frontier = np.array(fresh, dtype=code.dtype)
+    src_T = np.array([r[0] for r in rows])
+    next_T = np.array([index[r[1]] if r[2] else 0 for r in rows])
+    live_T, team_T, allowed_T, greedy_T = (np.array([r[i] for r in rows]) for i in range(2, 6))
+    best, policy = np.zeros(len(index)), np.zeros(len(index))
+    for _ in range(core.max_steps):
+        q_best = np.where(allowed_T, team_T + gamma * live_T * best[next_T], -np.inf)
+        q_policy = np.where(greedy_T, team_T + gamma * live_T * policy[next_T], -np.inf)
+        best, policy = np.full(len(index), -np.inf), np.full(len(index), -np.inf)
+        np.maximum.at(best, src_T, q_best)
+        np.maximum.at(policy, src_T, q_policy)
+    return float(best[0]), float(policy[0])
+
+
+def main(run_dir: str) -> None:
+    trainer = Trainer.from_run(run_dir)
+    if trainer.config.env.clock:
+        raise SystemExit("best_response: runs with the clock have time-dependent policies")
+    c_A = np.asarray(trainer.graph.matrix(), dtype=float).sum(axis=0)
+    gamma = trainer.config.learner.gamma
+    print(f"team weights {c_A.tolist()}, gamma {gamma}")
+    for s, seed in enumerate(trainer.seeds):
+        gains = []
+        for a, name in enumerate(trainer.agents):
+            policy = functools.partial(greedy_BA, trainer, s)
+            best, greedy = start_values(trainer.core, policy, a, c_A, gamma)
+            gains.append(f"{name} {best - greedy:+.4f}")
+        print(f"seed {seed}: team value {greedy:.4f}; best-response gain " + ", ".join(gains))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
