@@ -77,10 +77,18 @@ def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, 
     return float(best[0]), float(policy[0])
 
 
-def main(run_dir: str) -> None:
-    trainer = Trainer.from_run(run_dir)
+def main(argv: list[str]) -> int:
+    if len(argv) != 1:
+        print("usage: python scripts/best_response.py RUN_DIR", file=sys.stderr)
+        return 2
+    try:
+        trainer = Trainer.from_run(argv[0])
+    except ValueError as exc:  # not a run directory, or unreadable files: one line
+        print(f"best_response: {exc}", file=sys.stderr)
+        return 2
     if trainer.config.env.clock:
-        raise SystemExit("best_response: runs with the clock have time-dependent policies")
+        print("best_response: a run with the clock has time-dependent policies", file=sys.stderr)
+        return 2
     c_A = np.asarray(trainer.graph.matrix(), dtype=float).sum(axis=0)
     gamma = trainer.config.learner.gamma
     print(f"team weights {c_A.tolist()}, gamma {gamma}")
@@ -91,7 +99,8 @@ def main(run_dir: str) -> None:
             best, greedy = start_values(trainer.core, policy, a, c_A, gamma)
             gains.append(f"{name} {best - greedy:+.4f}")
         print(f"seed {seed}: team value {greedy:.4f}; best-response gain " + ", ".join(gains))
+    return 0
 
 
 if __name__ == "__main__":
-    main(sys.argv[1])
+    sys.exit(main(sys.argv[1:]))

@@ -94,3 +94,11 @@ def test_greedy_value_is_the_policys_episode_and_best_responses_lie_below_the_op
     else:  # head-on on the bridge: either agent alone gains by backing off
         assert episode < 0
         assert min(gains) > 1.0
+
+
+def test_a_path_that_is_not_a_run_is_one_line_and_status_2(tmp_path, capsys) -> None:
+    assert best_response.main([str(tmp_path / "missing")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "not a complete run directory" in err
+    assert best_response.main([]) == 2
