@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from relnet_envs.core import VectorCore
+from relnet_envs.solver import JointModel, solve
 from relnet_marl.runner import Trainer
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -43,7 +44,7 @@ def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, 
     K = core.n_actions
     frontier = core.encode(core.reset(1))
     index = {int(frontier[0]): 0}
-    rows = []  # per transition: state, next key, live, team reward, allowed, greedy
+    rows = []  # per transition: state, next key, live, rewards, allowed, greedy
     while len(frontier):
         state = core.decode(frontier)
         mask_BAK = core.action_mask(state)
@@ -62,19 +63,28 @@ def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, 
                 index[key] = len(index)
                 fresh.append(key)
             src = index[int(frontier[j // K])]
-            rows.append((src, key, live[j], result.reward_BA[j] @ c_A, allowed[j], greedy[j]))
+            rows.append((src, key, live[j], result.reward_BA[j], allowed[j], greedy[j]))
         frontier = np.array(fresh, dtype=code.dtype)
-    src_T = np.array([r[0] for r in rows])
+    src_T = np.array([r[0] for r in rows])  # non-decreasing: states expand in index order
     next_T = np.array([index[r[1]] if r[2] else 0 for r in rows])
-    live_T, team_T, allowed_T, greedy_T = (np.array([r[i] for r in rows]) for i in range(2, 6))
-    best, policy = np.zeros(len(index)), np.zeros(len(index))
-    for _ in range(core.max_steps):
-        q_best = np.where(allowed_T, team_T + gamma * live_T * best[next_T], -np.inf)
-        q_policy = np.where(greedy_T, team_T + gamma * live_T * policy[next_T], -np.inf)
-        best, policy = np.full(len(index), -np.inf), np.full(len(index), -np.inf)
-        np.maximum.at(best, src_T, q_best)
-        np.maximum.at(policy, src_T, q_policy)
-    return float(best[0]), float(policy[0])
+    live_T, reward_TA, allowed_T, greedy_T = (np.array([r[i] for r in rows]) for i in range(2, 6))
+    n = len(index)
+    assert (np.diff(src_T) >= 0).all(), "transitions must be grouped by state for the solver"
+
+    def value(keep_T: np.ndarray) -> float:
+        """The solver's backward induction over the transitions kept (>= 1 per state)."""
+        model = JointModel(
+            core=core,
+            n_states=n,
+            start=0,
+            seg_start_S=np.searchsorted(src_T[keep_T], np.arange(n + 1)),
+            next_T=next_T[keep_T],
+            live_T=live_T[keep_T],
+            reward_TA=reward_TA[keep_T],
+        )
+        return solve(model, c_A, gamma).team_value
+
+    return value(allowed_T), value(greedy_T)
 
 
 def main(argv: list[str]) -> int:
@@ -93,9 +103,9 @@ def main(argv: list[str]) -> int:
     gamma = trainer.config.learner.gamma
     print(f"team weights {c_A.tolist()}, gamma {gamma}")
     for s, seed in enumerate(trainer.seeds):
+        policy = functools.partial(greedy_BA, trainer, s)
         gains = []
         for a, name in enumerate(trainer.agents):
-            policy = functools.partial(greedy_BA, trainer, s)
             best, greedy = start_values(trainer.core, policy, a, c_A, gamma)
             gains.append(f"{name} {best - greedy:+.4f}")
         print(f"seed {seed}: team value {greedy:.4f}; best-response gain " + ", ".join(gains))
