@@ -147,6 +147,49 @@ def test_freeze_schedule_stops_one_agents_updates() -> None:
         assert not torch.equal(old[:, 0], new[:, 0])
 
 
+@pytest.mark.parametrize("restart", [False, True])
+def test_exploration_restarts_at_a_freeze_only_when_asked(tmp_path, restart: bool) -> None:
+    """Logged epsilons: annealed over 10 episodes, then (restart) again from the freeze."""
+    trainer = Trainer(
+        _config(
+            run__episodes=40,
+            run__freeze="blue@20",
+            exploration__anneal_fraction=0.25,
+            exploration__restart_at_freeze=restart,
+            learner__grad_steps=0,
+        )
+    )
+    trainer.train(tmp_path)
+    rows = list(csv.DictReader((tmp_path / "metrics_seed0.csv").open()))
+    eps = [float(r["epsilon"]) for r in rows]  # row i: the episode after i done
+    assert eps[:10] == pytest.approx(np.linspace(1.0, 0.05, 11)[:10])
+    assert eps[10:20] == [0.05] * 10
+    after = eps[:20] if restart else [0.05] * 20
+    assert eps[20:] == pytest.approx(after)
+
+
+@pytest.mark.parametrize("frozen_greedy", [False, True])
+def test_a_frozen_agent_explores_unless_frozen_greedy(frozen_greedy: bool) -> None:
+    """At epsilon 1 every agent acts at random, except (frozen_greedy) the frozen one,
+    which takes its greedy action at every step; the others still explore."""
+    trainer = Trainer(_config(run__freeze="blue@1", exploration__frozen_greedy=frozen_greedy))
+    trainer.train_episode()
+    assert trainer.learner.frozen_agents == [1]
+    noise_STAK, _ = trainer._draw()
+    _, length_S = trainer.rollout(1.0, noise_STAK)
+    obs, mask, alive, _, action, _ = trainer._buf.numpy_views()
+    with torch.no_grad():
+        q_SATK = trainer.learner.net(torch.from_numpy(obs).transpose(1, 2)).numpy()
+    greedy_STA = np.where(mask, q_SATK.transpose(0, 2, 1, 3), -np.inf).argmax(3)
+    acted_STA = (np.arange(obs.shape[1]) < length_S.numpy()[:, None])[:, :, None] & alive
+    red, blue = acted_STA[..., 0], acted_STA[..., 1]
+    assert red.sum() > 10
+    assert blue.sum() > 10
+    blue_greedy = action[..., 1][blue] == greedy_STA[..., 1][blue]
+    assert blue_greedy.all() if frozen_greedy else not blue_greedy.all()
+    assert not (action[..., 0][red] == greedy_STA[..., 0][red]).all()
+
+
 @pytest.mark.parametrize(
     ("key", "value", "message"),
     [

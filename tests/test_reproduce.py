@@ -46,6 +46,10 @@ def test_every_paper_experiment_is_a_preset() -> None:
     frozen = EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,))
     assert frozen.exploration.anneal_fraction * 10_000 == pytest.approx(500)  # greedy before
     assert frozen.learner.lr == 5e-4
+    assert frozen.exploration.restart_at_freeze
+    assert frozen.exploration.frozen_greedy
+    assert not switch.exploration.restart_at_freeze
+    assert not switch.exploration.frozen_greedy
     assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
 
 

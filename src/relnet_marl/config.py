@@ -104,6 +104,13 @@ class ExplorationConfig:
     """Epsilon after annealing (kept for the rest of training)."""
     anneal_fraction: float = 0.3
     """Epsilon falls linearly over this fraction of the episode budget."""
+    restart_at_freeze: bool = False
+    """Anneal again from ``eps_start`` after each freeze (``run.freeze``): the agents still
+    learning face a new world (the frozen one no longer changes), and a fresh anneal lets
+    them explore it instead of only refining what they learned beside a learning agent."""
+    frozen_greedy: bool = False
+    """Frozen agents act greedily: they learn nothing from exploring any more, so their
+    random actions would only be noise in the world the others learn in."""
 
 
 @dataclass

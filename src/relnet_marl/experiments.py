@@ -20,7 +20,9 @@ the two together decide which crossing order a seed settles into: on switch3-e t
 four seeds of ten that held the wrong order with 1e-3 and a 1000-episode anneal all
 found the optimum with both changes, one with either change alone. The frozen
 experiment anneals over the first 500 episodes, so that the agent frozen at episode
-1000 has been trained greedily before it is frozen.
+1000 has been trained greedily before it is frozen; from then on the frozen agent
+acts greedily and the others anneal again from epsilon 1 (blue, which must follow
+yellow, did so in 5 seeds of 10 this way, in 1 when training simply went on).
 """
 
 from __future__ import annotations
@@ -91,8 +93,15 @@ def switch_settings(n_agents: int, episodes: int, freeze_at: int | None = None) 
     budget of ``episodes``."""
     if n_agents == 2:
         return SWITCH_SETTINGS
-    anneal = 400 if freeze_at is None else freeze_at // 2
-    return {**SWITCH_SETTINGS, "learner.lr": 5e-4, "exploration.anneal_fraction": anneal / episodes}
+    settings = {**SWITCH_SETTINGS, "learner.lr": 5e-4}
+    if freeze_at is None:
+        return {**settings, "exploration.anneal_fraction": 400 / episodes}
+    return {
+        **settings,
+        "exploration.anneal_fraction": freeze_at // 2 / episodes,
+        "exploration.restart_at_freeze": True,
+        "exploration.frozen_greedy": True,
+    }
 
 
 def _switch(

@@ -210,9 +210,12 @@ class Trainer:
         """Length of each seed's metrics file at the checkpoint this trainer resumed from."""
 
     def epsilon(self, episode: int) -> float:
-        """The linear schedule: ``eps_start`` to ``eps_end`` over the annealing episodes."""
+        """The linear schedule: ``eps_start`` to ``eps_end`` over the annealing episodes
+        (counted from the last freeze with ``exploration.restart_at_freeze``)."""
         cfg = self.config.exploration
         span = max(1.0, cfg.anneal_fraction * self.episodes)
+        if cfg.restart_at_freeze:
+            episode -= max((at for at in self.freeze_at if at <= episode), default=0)
         return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(1.0, episode / span)
 
     def _draw(self) -> tuple[np.ndarray, torch.Tensor]:
@@ -242,6 +245,7 @@ class Trainer:
         state = core.reset(S)
         alive_SA = np.ones((S, A), dtype=bool)
         returns_SA = np.zeros((S, A))
+        greedy_agents = self.learner.frozen_agents if self.config.exploration.frozen_greedy else []
         t = 0
         with torch.inference_mode():
             while True:
@@ -256,7 +260,9 @@ class Trainer:
                 if noise_STAK is not None:
                     u_SAK = noise_STAK[:, t]
                     random_SA = np.where(mask[:, t], u_SAK[..., 1:], -1.0).argmax(2)
-                    action_SA = np.where(u_SAK[..., 0] < epsilon, random_SA, action_SA)
+                    explore_SA = u_SAK[..., 0] < epsilon
+                    explore_SA[:, greedy_agents] = False
+                    action_SA = np.where(explore_SA, random_SA, action_SA)
                 action[:, t] = action_SA
                 state, result = core.step(state, action_SA)
                 reward[:, t] = result.reward_BA
