@@ -51,6 +51,9 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert not switch.exploration.restart_at_freeze
     assert not switch.exploration.frozen_greedy
     assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
+    assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.lr == 1e-3
+    assert EXPERIMENTS["rc_bc-vdn"].config(seeds=(0,)).learner.lr == 5e-4
+    assert EXPERIMENTS["rc_bc-b"].config(seeds=(0,)).learner.lr == 5e-4
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,12 @@ experiment anneals over the first 500 episodes, so that the agent frozen at epis
 1000 has been trained greedily before it is frozen; from then on the frozen agent
 acts greedily and the others anneal again from epsilon 1 (blue, which must follow
 yellow, did so in 5 seeds of 10 this way, in 1 when training simply went on).
+
+The RC-BC experiments (VDN and (b)) also learn at rate 5e-4: with 1e-3 the greedy
+policy kept switching away from the optimum late in training (over the last 60 greedy
+tests of each seed, at the optimum in 512 of 600 with (b), 450 with VDN; with 5e-4 in
+538 and 529), and a seed's final test could catch it off the optimum. The other grid
+scenarios keep the paper's settings; they reach their optima with them.
 """
 
 from __future__ import annotations
@@ -72,6 +78,10 @@ class Experiment:
         return cfg
 
 
+GRID_SETTINGS: dict[str, dict[str, Any]] = {"rc_bc": {"learner.lr": 5e-4}}
+"""Per scenario, the measured deviations from the paper's settings (module docstring)."""
+
+
 def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, float]) -> Experiment:
     scenario = id_.split("-")[0]
     return Experiment(
@@ -82,6 +92,7 @@ def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, flo
         graph=graph,
         episodes=GRID_EPISODES[scenario],
         paper={"red": red, "blue": blue},
+        settings=GRID_SETTINGS.get(scenario, {}),
     )
 
 
