@@ -147,6 +147,16 @@ def test_freeze_schedule_stops_one_agents_updates() -> None:
         assert not torch.equal(old[:, 0], new[:, 0])
 
 
+def test_an_agent_frozen_at_episode_zero_is_never_updated() -> None:
+    trainer = Trainer(_config(run__freeze="red@0"))
+    initial = _params(trainer)
+    trainer.train()
+    assert trainer.learner.frozen_agents == [0]
+    for old, new in zip(initial, _params(trainer), strict=True):
+        assert torch.equal(old[:, 0], new[:, 0])
+        assert not torch.equal(old[:, 1], new[:, 1])
+
+
 @pytest.mark.parametrize("restart", [False, True])
 def test_exploration_restarts_at_a_freeze_only_when_asked(tmp_path, restart: bool) -> None:
     """Logged epsilons: annealed over 10 episodes, then (restart) again from the freeze."""

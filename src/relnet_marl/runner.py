@@ -199,6 +199,8 @@ class Trainer:
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, D, config.mixer, init))
         aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
         self.learner = Learner(net, mixer, aggregator, config.learner)
+        if 0 in self.freeze_at:  # ``agent@0``: never trained (a fixed initial policy)
+            self.learner.freeze(self.freeze_at[0])
         self._buf = _EpisodeBuffers.allocate(S, T, A, n_obs, K, D)
         fields = {k: (tuple(v.shape[2:]), v.dtype) for k, v in self._buf.transitions().items()}
         self.replay = Replay(S, config.replay.capacity, fields)
