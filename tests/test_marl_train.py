@@ -135,26 +135,18 @@ def test_run_directory_and_eval(tmp_path) -> None:
     )
 
 
-def test_freeze_schedule_stops_one_agents_updates() -> None:
-    trainer = Trainer(_config(run__freeze="blue@5"))
-    for _ in range(5):
+@pytest.mark.parametrize(("agent", "at"), [(1, 5), (0, 0)])
+def test_freeze_schedule_stops_one_agents_updates(agent: int, at: int) -> None:
+    """Frozen after episode ``at`` (0: never updated at all); the other agent learns on."""
+    trainer = Trainer(_config(run__freeze=f"{('red', 'blue')[agent]}@{at}"))
+    for _ in range(at):
         trainer.train_episode()
     frozen = _params(trainer)
     trainer.train()
-    assert trainer.learner.frozen_agents == [1]
+    assert trainer.learner.frozen_agents == [agent]
     for old, new in zip(frozen, _params(trainer), strict=True):
-        assert torch.equal(old[:, 1], new[:, 1])
-        assert not torch.equal(old[:, 0], new[:, 0])
-
-
-def test_an_agent_frozen_at_episode_zero_is_never_updated() -> None:
-    trainer = Trainer(_config(run__freeze="red@0"))
-    initial = _params(trainer)
-    trainer.train()
-    assert trainer.learner.frozen_agents == [0]
-    for old, new in zip(initial, _params(trainer), strict=True):
-        assert torch.equal(old[:, 0], new[:, 0])
-        assert not torch.equal(old[:, 1], new[:, 1])
+        assert torch.equal(old[:, agent], new[:, agent])
+        assert not torch.equal(old[:, 1 - agent], new[:, 1 - agent])
 
 
 @pytest.mark.parametrize("restart", [False, True])
