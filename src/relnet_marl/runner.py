@@ -263,7 +263,8 @@ class Trainer:
                     u_SAK = noise_STAK[:, t]
                     random_SA = np.where(mask[:, t], u_SAK[..., 1:], -1.0).argmax(2)
                     explore_SA = u_SAK[..., 0] < epsilon
-                    explore_SA[:, greedy_agents] = False
+                    if greedy_agents:
+                        explore_SA[:, greedy_agents] = False
                     action_SA = np.where(explore_SA, random_SA, action_SA)
                 action[:, t] = action_SA
                 state, result = core.step(state, action_SA)
