@@ -199,13 +199,12 @@ class Trainer:
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, D, config.mixer, init))
         aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
         self.learner = Learner(net, mixer, aggregator, config.learner)
-        if 0 in self.freeze_at:  # ``agent@0``: never trained (a fixed initial policy)
-            self.learner.freeze(self.freeze_at[0])
         self._buf = _EpisodeBuffers.allocate(S, T, A, n_obs, K, D)
         fields = {k: (tuple(v.shape[2:]), v.dtype) for k, v in self._buf.transitions().items()}
         self.replay = Replay(S, config.replay.capacity, fields)
         self._explore_rngs = [np.random.default_rng([seed, _EXPLORE]) for seed in self.seeds]
         self.episode = 0
+        self._apply_freezes()  # ``agent@0``: never trained (a fixed initial policy)
         self.failed: dict[int, str] = {}
         """Seeds whose loss became NaN or infinite, with why; the others go on."""
         self.metrics_bytes: list[int] | None = None
@@ -298,9 +297,13 @@ class Trainer:
         self.episode += 1
         if self.episode % self.config.learner.target_every == 0:
             self.learner.sync_target()
+        self._apply_freezes()
+        return returns_SA, eps, (loss_S / max(1, len(picks_GSN))).numpy()
+
+    def _apply_freezes(self) -> None:
+        """Freeze the agents scheduled at the current episode count (after that many)."""
         if self.episode in self.freeze_at:
             self.learner.freeze(self.freeze_at[self.episode])
-        return returns_SA, eps, (loss_S / max(1, len(picks_GSN))).numpy()
 
     def _check_finite(self, loss_S: torch.Tensor) -> None:
         """Mark seeds whose loss is no longer finite as failed (once, with a message).
