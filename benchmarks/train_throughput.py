@@ -40,7 +40,7 @@ import torch
 from torch import nn
 
 from relnet_marl.config import TrainConfig
-from relnet_marl.envs import make_core
+from relnet_marl.envs import make_core, resolve_config
 from relnet_marl.runner import Trainer
 
 clock = time.process_time
@@ -79,7 +79,7 @@ def config_for(workload: str, seeds: int, episodes: int) -> TrainConfig:
     config.set("run.seeds", ",".join(map(str, range(seeds))))
     config.set("run.episodes", episodes)
     config.set("run.threads", 1)
-    return config
+    return resolve_config(config)
 
 
 def flops_per_update(widths: list[int], stacks: int, batch: int) -> float:
@@ -108,23 +108,23 @@ def run_population(config: TrainConfig) -> Timing:
     """The project's trainer, timed around its rollout (the rest of an episode is update)."""
     trainer = Trainer(config)
     rollout_s, steps = 0.0, 0
-    inner = trainer.rollout
+    inner = trainer.collector.rollout
 
-    def timed_rollout(epsilon: float, noise: np.ndarray | None) -> tuple[np.ndarray, torch.Tensor]:
+    def timed_rollout(*args: object) -> tuple[np.ndarray, torch.Tensor]:
         nonlocal rollout_s, steps
         start = clock()
-        returns_SA, length_S = inner(epsilon, noise)
+        returns_SA, length_S = inner(*args)
         rollout_s += clock() - start
         steps += int(length_S.sum())
         return returns_SA, length_S
 
-    trainer.rollout = timed_rollout
+    trainer.collector.rollout = timed_rollout
     start = clock()
     for _ in range(trainer.episodes):
         trainer.train_episode()
     total = clock() - start
-    core, S, G = trainer.core, len(trainer.seeds), config.learner.grad_steps
-    widths = [core.obs_dim, *config.network.hidden, core.n_actions]
+    env, S, G = trainer.env, len(trainer.seeds), config.learner.grad_steps
+    widths = [env.obs_dim, *config.network.hidden, env.n_actions]
     flops = (
         trainer.episodes
         * G

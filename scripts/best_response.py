@@ -23,6 +23,7 @@ import torch
 
 from relnet_envs.core import VectorCore
 from relnet_envs.solver import JointModel, solve
+from relnet_marl.envs import make_core
 from relnet_marl.runner import Trainer
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -96,8 +97,13 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:  # not a run directory, or unreadable files: one line
         print(f"best_response: {exc}", file=sys.stderr)
         return 2
-    if trainer.config.env.clock:
+    if trainer.config.env.kwargs.get("clock"):
         print("best_response: a run with the clock has time-dependent policies", file=sys.stderr)
+        return 2
+    try:
+        core = make_core(trainer.config.env)
+    except ValueError as exc:  # an env without a vectorised core
+        print(f"best_response: {exc}", file=sys.stderr)
         return 2
     c_A = np.asarray(trainer.graph.matrix(), dtype=float).sum(axis=0)
     gamma = trainer.config.learner.gamma
@@ -106,7 +112,7 @@ def main(argv: list[str]) -> int:
         policy = functools.partial(greedy_BA, trainer, s)
         gains = []
         for a, name in enumerate(trainer.agents):
-            best, greedy = start_values(trainer.core, policy, a, c_A, gamma)
+            best, greedy = start_values(core, policy, a, c_A, gamma)
             gains.append(f"{name} {best - greedy:+.4f}")
         print(f"seed {seed}: team value {greedy:.4f}; best-response gain " + ", ".join(gains))
     return 0

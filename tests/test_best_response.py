@@ -76,7 +76,7 @@ def _episode_value(core, policy, c_A: np.ndarray) -> float:
 def test_greedy_value_is_the_policys_episode_and_best_responses_lie_below_the_optimum(
     blue_waits: bool,
 ) -> None:
-    core = make_core(EnvConfig(name="switch", n_agents=2, full_observable=True))
+    core = make_core(EnvConfig(name="switch", kwargs={"n_agents": 2, "full_observable": True}))
     c_A = np.array([1.0, 2.0])
     optimum = solve(core, c_A, gamma=1.0).team_value
     policy = _walkers(blue_waits)

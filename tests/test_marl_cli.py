@@ -101,7 +101,7 @@ def test_train_writes_a_run_that_eval_reads(capsys, tmp_path) -> None:
         "lr": 0.002,
         "gamma": 0.9,
         "grad_steps": 10,
-        "target_every": 200,
+        "target_every": 20,  # Switch's measured interval, from its registry entry
         "grad_clip": None,
         "double_q": False,
     }
@@ -111,7 +111,8 @@ def test_train_writes_a_run_that_eval_reads(capsys, tmp_path) -> None:
     assert main(["eval", str(out)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split() == ["seed", "red", "blue"]
-    means = [float(v) for v in lines[-1].split()[1:]]
+    assert lines[-2].split()[0] == "mean"
+    means = [float(v) for v in lines[-2].split()[1:]]
     assert means == pytest.approx([summary["final"][a]["mean"] for a in ("red", "blue")], abs=0.01)
 
 
@@ -163,4 +164,4 @@ def test_train_from_an_experiment_preset() -> None:
         )
     )
     assert config.run.freeze == ("yellow@1000",)
-    assert (config.run.episodes, config.learner.lr, config.env.n_agents) == (7, 0.01, 4)
+    assert (config.run.episodes, config.learner.lr, config.env.kwargs["n_agents"]) == (7, 0.01, 4)

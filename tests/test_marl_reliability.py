@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from relnet_marl import runner
+from relnet_marl import rundir
 from relnet_marl.cli import main
 from relnet_marl.config import TrainConfig
-from relnet_marl.runner import Trainer
+from relnet_marl.runner import CHECKPOINT_FORMAT, Trainer
 
 TRAIN = [
     "train",
@@ -179,13 +179,13 @@ def test_bad_checkpoints_are_refused_with_one_line(tmp_path, capsys, damage: str
         state = torch.load(path, weights_only=True)
         state["format"] += 1
         torch.save(state, path)
-        expected = "checkpoint format 3"
+        expected = f"checkpoint format {CHECKPOINT_FORMAT + 1}, this relnet reads format"
     elif damage == "other_run":
         grid = tmp_path / "grid"
         args = ["train", "--env", "resource_grid", "--scenario", "rc", "--episodes", "2"]
         assert main([*args, "--no-progress", "--out", str(grid)]) == 0
         os.replace(grid / "checkpoint.pt", path)
-        expected = "belongs to another run (env.name"
+        expected = "belongs to another run (env."
     else:
         path.write_bytes(path.read_bytes()[:1000])
         expected = "unreadable run files"
@@ -205,12 +205,12 @@ def test_disk_full_mid_run_keeps_the_previous_checkpoint(tmp_path, capsys, monke
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real_fsync(fd)
 
-    monkeypatch.setattr(runner.os, "fsync", fsync)
+    monkeypatch.setattr(rundir.os, "fsync", fsync)
     args = [*TRAIN, "--episodes", "12", "--set", "run.checkpoint_every=4", "--out", str(out)]
     assert main(args) == 2
     assert "No space left on device" in _one_error(capsys)
     assert not list(out.glob(".*.tmp"))
-    monkeypatch.setattr(runner.os, "fsync", real_fsync)
+    monkeypatch.setattr(rundir.os, "fsync", real_fsync)
     assert Trainer.resume(out).episode == 4  # the last complete checkpoint, still readable
     assert main([*args, "--resume"]) == 0
     assert json.loads((out / "summary.json").read_text())["episodes"] == 12

@@ -77,20 +77,28 @@ def test_episode_buffers_mark_finished_agents_and_lengths() -> None:
     trainer = Trainer(_config())
     # Red walks its shortest path (DOWN, 5 x RIGHT, UP) and finishes at step 7; blue waits.
     path = [0, 3, 3, 3, 3, 3, 2]
-    noise = np.zeros((2, trainer.core.max_steps, 2, 6))
+    T = trainer.env.max_steps
+    noise = np.zeros((2, T, 2, 6))
     for t, a in enumerate(path):
         noise[:, t, 0, 1 + a] = 1.0  # the random action of red at step t
     noise[:, :, 1, 1 + 4] = 1.0  # blue: NOOP
-    returns, length = trainer.rollout(1.0, noise)
+    returns, length = trainer.collector.rollout([0, 0], 1.0, noise)
     np.testing.assert_allclose(returns[:, 0], 4.4)
     np.testing.assert_allclose(returns[:, 1], -5.0)
-    assert length.tolist() == [50, 50]
-    alive = trainer._buf.alive
-    assert alive[:, :7, 0].all()
-    assert not alive[:, 7:, 0].any()
-    assert alive[:, :50, 1].all()
-    assert trainer._buf.reward[0, 6, 0] == 5.0
-    assert trainer._buf.reward[0, 7, 0] == 0.0
+    assert length.tolist() == [T, T]
+    buf = trainer.collector.buffers
+    assert buf.alive[:, :7, 0].all()
+    assert not buf.alive[:, 7:, 0].any()
+    assert buf.alive[:, :T, 1].all()
+    assert buf.reward[0, 6, 0] == 5.0
+    assert buf.reward[0, 7, 0] == 0.0
+    # Termination ends red's value (no bootstrap from step 6); the time limit does not end
+    # blue's: its last transition, cut off at step T - 1, still bootstraps.
+    moves = trainer.collector.buffers.transitions()
+    assert moves["next_alive"][:, :6, 0].all()
+    assert not moves["next_alive"][:, 6:, 0].any()
+    assert moves["next_alive"][:, :, 1].all()
+    assert moves["alive"][:, T - 1, 1].all()
 
 
 def test_run_directory_and_eval(tmp_path) -> None:
@@ -178,8 +186,9 @@ def test_a_frozen_agent_explores_unless_frozen_greedy(frozen_greedy: bool) -> No
     trainer.train_episode()
     assert trainer.learner.frozen_agents == [1]
     noise_STAK, _ = trainer._draw()
-    _, length_S = trainer.rollout(1.0, noise_STAK)
-    obs, mask, alive, _, action, _ = trainer._buf.numpy_views()
+    _, length_S = trainer.collector.rollout([0], 1.0, noise_STAK, trainer._greedy_agents())
+    buf = trainer.collector.buffers
+    obs, mask, alive, action = (t.numpy() for t in (buf.obs, buf.mask, buf.alive, buf.action))
     with torch.no_grad():
         q_SATK = trainer.learner.net(torch.from_numpy(obs).transpose(1, 2)).numpy()
     greedy_STA = np.where(mask, q_SATK.transpose(0, 2, 1, 3), -np.inf).argmax(3)

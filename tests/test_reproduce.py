@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from relnet_marl.envs import resolve_config
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.reproduce import reproduce
@@ -35,25 +36,25 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert EXPERIMENTS["rc_bc-b"].episodes == 10_000
     assert EXPERIMENTS["switch4-i-frozen"].freeze == ("yellow@1000",)
     assert EXPERIMENTS["switch4-i-frozen"].episodes == 10_000
-    switch = EXPERIMENTS["switch3-g"].config(seeds=(0, 1))
-    assert switch.env.full_observable
+    switch = resolve_config(EXPERIMENTS["switch3-g"].config(seeds=(0, 1)))
+    assert switch.env.kwargs["full_observable"]
     assert switch.learner.target_every == 20
     assert switch.run.seeds == (0, 1)
     assert switch.exploration.anneal_fraction * 20_000 == pytest.approx(400)
     assert switch.learner.lr == 5e-4
-    switch2 = EXPERIMENTS["switch2-b"].config(seeds=(0,))
+    switch2 = resolve_config(EXPERIMENTS["switch2-b"].config(seeds=(0,)))
     assert (switch2.exploration.anneal_fraction, switch2.learner.lr) == (0.3, 1e-3)
-    frozen = EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,))
+    frozen = resolve_config(EXPERIMENTS["switch4-i-frozen"].config(seeds=(0,)))
     assert frozen.exploration.anneal_fraction * 10_000 == pytest.approx(500)  # greedy before
     assert frozen.learner.lr == 5e-4
     assert frozen.exploration.restart_at_freeze
     assert frozen.exploration.frozen_greedy
     assert not switch.exploration.restart_at_freeze
     assert not switch.exploration.frozen_greedy
-    assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.target_every == 200
-    assert EXPERIMENTS["rc-b"].config(seeds=(0,)).learner.lr == 1e-3
-    assert EXPERIMENTS["rc_bc-vdn"].config(seeds=(0,)).learner.lr == 5e-4
-    assert EXPERIMENTS["rc_bc-b"].config(seeds=(0,)).learner.lr == 5e-4
+    assert resolve_config(EXPERIMENTS["rc-b"].config(seeds=(0,))).learner.target_every == 200
+    assert resolve_config(EXPERIMENTS["rc-b"].config(seeds=(0,))).learner.lr == 1e-3
+    assert resolve_config(EXPERIMENTS["rc_bc-vdn"].config(seeds=(0,))).learner.lr == 5e-4
+    assert resolve_config(EXPERIMENTS["rc_bc-b"].config(seeds=(0,))).learner.lr == 5e-4
 
 
 @pytest.fixture(scope="module")

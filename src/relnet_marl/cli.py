@@ -16,9 +16,9 @@ from typing import NoReturn
 
 from relnet_marl.config import (
     ConfigError,
+    EnvConfig,
     TrainConfig,
     describe_keys,
-    first_difference,
     load_config_file,
 )
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
@@ -35,9 +35,14 @@ class _Parser(argparse.ArgumentParser):
 
 # Flags that set one config key each: flag -> (key, help).
 TRAIN_FLAGS = {
-    "--env": ("env.name", "world: switch or resource_grid"),
-    "--n-agents": ("env.n_agents", "Switch: number of agents (2-4)"),
-    "--scenario": ("env.scenario", "ResourceGrid scenario, e.g. rc"),
+    "--env": (
+        "env.name",
+        "env: a registered name (switch, resource_grid, a plugin's), a PettingZoo id"
+        " (relnet/Switch-v0), a module with parallel_env (mpe2.simple_spread_v4) or"
+        " module:callable",
+    ),
+    "--n-agents": ("env.kwargs.n_agents", "Switch: number of agents (2-4)"),
+    "--scenario": ("env.kwargs.scenario", "ResourceGrid scenario, e.g. rc"),
     "--graph": ("reward.graph", "relational graph: a registered name or a JSON/YAML file"),
     "--aggregator": ("reward.aggregator", "reward aggregator: relational or sum"),
     "--mixer": ("mixer.name", "value mixer: vdn, qmix, qmix_bounded or none"),
@@ -66,7 +71,14 @@ def _build_parser() -> argparse.ArgumentParser:
         + describe_keys(),
     )
     for flag, (key, text) in TRAIN_FLAGS.items():
-        train.add_argument(flag, dest=key, metavar=key.split(".")[-1].upper(), help=text)
+        train.add_argument(flag, dest=key, metavar=flag[2:].upper().replace("-", "_"), help=text)
+    train.add_argument(
+        "--env-arg",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a keyword argument of the env's constructor (repeatable; YAML scalar values)",
+    )
     train.add_argument(
         "--experiment",
         metavar="ID",
@@ -98,6 +110,7 @@ def _build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("eval", help="greedy episodes from a run directory's checkpoint")
     ev.add_argument("run_dir")
+    ev.add_argument("--episodes", type=int, default=1, help="greedy episodes per seed (default 1)")
     ev.add_argument("--render", metavar="OUT.gif", help="save an animation of seed 0's episode")
 
     graphs = sub.add_parser("graphs", help="list or show relational graphs")
@@ -105,11 +118,18 @@ def _build_parser() -> argparse.ArgumentParser:
     gsub.add_parser("list", help="registered graph names")
     show = gsub.add_parser("show", help="a graph's matrix and each agent's reward weight")
     show.add_argument("graph", metavar="NAME|FILE")
+    show.add_argument("--env", metavar="SPEC", help="check the graph against this env's agents")
+    show.add_argument(
+        "--env-arg", action="append", default=[], metavar="KEY=VALUE", help="env keyword argument"
+    )
 
     solve = sub.add_parser("solve", help="exact optimum of a world under a weighted team reward")
-    solve.add_argument("--env", default="switch")
-    solve.add_argument("--n-agents", type=int, default=2)
-    solve.add_argument("--scenario")
+    solve.add_argument("--env", default="switch", help="an env with a vectorised core")
+    solve.add_argument("--n-agents", type=int, help="Switch: number of agents (2-4)")
+    solve.add_argument("--scenario", help="ResourceGrid scenario, e.g. rc")
+    solve.add_argument(
+        "--env-arg", action="append", default=[], metavar="KEY=VALUE", help="env keyword argument"
+    )
     group = solve.add_mutually_exclusive_group()
     group.add_argument("--weights", help="comma list, one reward weight c_j per agent")
     group.add_argument("--graph", metavar="NAME|FILE", help="take the weights from a graph")
@@ -148,6 +168,7 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
         value = getattr(args, key)
         if value is not None:
             config.set(key, value)
+    _set_env_args(config, args.env_arg)
     if args.seeds is not None:
         config.set("run.seeds", _seeds(args.seeds))
     if args.freeze:
@@ -175,31 +196,22 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
 
     config, out = _train_config(args), Path(args.out)
-    resume = args.resume and (out / "checkpoint.pt").exists()
-    if resume:
-        trainer = Trainer.resume(out)
-        if trainer.config.to_dict() != config.to_dict():
-            key = first_difference(trainer.config.to_dict(), config.to_dict())
-            raise UsageError(f"--resume: this config differs from the run's in {key}")
-        if (out / "summary.json").exists() and trainer.episode == trainer.episodes:
+    if args.resume:
+        trainer, resumed = Trainer.open(config, out)
+        if resumed and (out / "summary.json").exists() and trainer.episode == trainer.episodes:
             print(f"{args.out} is finished; its final greedy rewards:", file=sys.stderr)
             print(_format_final(json.loads((out / "summary.json").read_text())))
             return
     else:
-        trainer = Trainer(config)
-        if args.resume and (out / "config.json").exists():
-            # Killed before its first checkpoint: nothing to continue from, start over.
-            for path in out.glob("metrics_seed*.csv"):
-                path.unlink()
-            (out / "config.json").unlink()
-    state = f"from episode {trainer.episode}" if resume else f"{trainer.episodes} episodes"
+        trainer, resumed = Trainer(config), False
+    state = f"from episode {trainer.episode}" if resumed else f"{trainer.episodes} episodes"
     print(
         f"training {trainer.config.mixer.name} on {trainer.config.env.name} with graph "
         f"{trainer.graph.name!r} (weights {trainer.graph.weights().tolist()}), "
         f"seeds {trainer.seeds}, {state} -> {args.out}",
         file=sys.stderr,
     )
-    summary = trainer.train(out_dir=out, progress=not args.no_progress, resume=resume)
+    summary = trainer.train(out_dir=out, progress=not args.no_progress, resume=resumed)
     print(_format_final(summary))
     for seed, why in summary["failed"].items():
         print(f"relnet: seed {seed} failed: {why}", file=sys.stderr)
@@ -207,13 +219,23 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 def _cmd_eval(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
+    from relnet_marl.stats import mean_ci95
 
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be positive, got {args.episodes}")
     trainer = Trainer.from_run(args.run_dir)
-    returns_SA = trainer.test_episode()
-    print(f"{'seed':>6} " + " ".join(f"{a:>8}" for a in trainer.agents))
-    for seed, row in zip(trainer.seeds, returns_SA, strict=True):
-        print(f"{seed:>6} " + " ".join(f"{v:8.2f}" for v in row))
-    print(f"{'mean':>6} " + " ".join(f"{v:8.2f}" for v in returns_SA.mean(0)))
+    returns_ESA = trainer.evaluate(args.episodes)
+    per_episode = f", ±95% CI over its {args.episodes} episodes" if args.episodes > 1 else ""
+    print(f"greedy returns per seed (mean{per_episode})", file=sys.stderr)
+    width = max(8, *(len(a) for a in trainer.agents)) + (8 if args.episodes > 1 else 0)
+    print(f"{'seed':>6} " + " ".join(f"{a:>{width}}" for a in trainer.agents))
+    for s, seed in enumerate(trainer.seeds):
+        cells = [mean_ci95(returns_ESA[:, s, i].tolist()) for i in range(len(trainer.agents))]
+        text = [f"{m:.2f}" + (f" ±{h:.2f}" if args.episodes > 1 else "") for m, h in cells]
+        print(f"{seed:>6} " + " ".join(f"{t:>{width}}" for t in text))
+    over_seeds = [mean_ci95(col.tolist()) for col in returns_ESA.mean(0).T]
+    print(f"{'mean':>6} " + " ".join(f"{m:>{width}.2f}" for m, _ in over_seeds))
+    print(f"{'ci95':>6} " + " ".join(f"{h:>{width}.2f}" for _, h in over_seeds))
     if args.render:
         from relnet_marl.render import render_episode
 
@@ -242,15 +264,41 @@ def _cmd_graphs(args: argparse.Namespace) -> None:
             )
             print(f"{name:10} {weights}")
     else:
-        print(_graph_text(resolve_graph(args.graph)))
+        graph = resolve_graph(args.graph)
+        if args.env:
+            from relnet_marl.envs import make_env
+
+            env = make_env(_env_config(args))
+            graph = graph.for_agents(tuple(env.possible_agents))
+            print(f"{args.graph!r} fits {args.env!r}: agents {list(env.possible_agents)}")
+        print(_graph_text(graph))
+
+
+def _set_env_args(config: TrainConfig, items: Sequence[str]) -> None:
+    """``--env-arg KEY=VALUE`` items into ``env.kwargs``."""
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(f"--env-arg expects KEY=VALUE, got {item!r}")
+        config.set(f"env.kwargs.{key.strip()}", value.strip())
+
+
+def _env_config(args: argparse.Namespace) -> EnvConfig:
+    """The env that ``--env``, ``--n-agents``, ``--scenario`` and ``--env-arg`` name."""
+    config = TrainConfig()
+    config.set("env.name", args.env)
+    for flag, key in (("n_agents", "n_agents"), ("scenario", "scenario")):
+        if getattr(args, flag, None) is not None:
+            config.set(f"env.kwargs.{key}", getattr(args, flag))
+    _set_env_args(config, args.env_arg)
+    return config.env
 
 
 def _cmd_solve(args: argparse.Namespace) -> None:
     from relnet_envs.solver import solve
-    from relnet_marl.config import EnvConfig
     from relnet_marl.envs import make_core
 
-    core = make_core(EnvConfig(name=args.env, n_agents=args.n_agents, scenario=args.scenario))
+    core = make_core(_env_config(args))
     if args.graph:
         weights = resolve_graph(args.graph).for_agents(core.agents).weights().tolist()
     elif args.weights:

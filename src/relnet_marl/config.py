@@ -30,15 +30,16 @@ class ConfigError(ValueError):
 @dataclass
 class EnvConfig:
     name: str = "switch"
-    """The world: ``switch`` or ``resource_grid``."""
-    n_agents: int = 2
-    """Switch: number of agents (2-4; red, blue, green, yellow in that order)."""
-    scenario: str | None = None
-    """ResourceGrid: the scenario (e.g. ``rc``, ``rc_rm``, ``drc_rm``, ``rc_bc``)."""
-    full_observable: bool = False
-    """Switch: every agent observes all agents' positions (ma-gym's v1) instead of its own."""
-    clock: bool = False
-    """Switch: append ``t / max_steps`` to each observation (ma-gym's v2)."""
+    """The env: a registered name (``switch``, ``resource_grid``, a plugin's), a PettingZoo
+    id (``relnet/Switch-v0``), a module with ``parallel_env`` (``mpe2.simple_spread_v4``)
+    or ``module:callable`` returning a ParallelEnv."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments of the env's constructor (``--env-arg KEY=VALUE``, values read as
+    YAML scalars); a registered env adds its measured defaults under these (Switch:
+    ``n_agents=2, full_observable=true``)."""
+    max_steps: int | None = None
+    """The horizon: episodes end after this many steps; unset: the env's own
+    ``max_cycles`` / ``max_steps``."""
 
 
 @dataclass
@@ -80,14 +81,16 @@ class ReplayConfig:
 
 @dataclass
 class LearnerConfig:
-    lr: float = 1e-3
-    """Adam learning rate."""
+    lr: float | None = None
+    """Adam learning rate; unset: the env's measured rate (1e-3 unless its registry entry
+    says otherwise: 5e-4 for Switch with 3-4 agents and for RC-BC)."""
     gamma: float = 0.99
     """Discount factor of the TD target."""
     grad_steps: int = 10
     """Gradient steps after each training episode."""
-    target_every: int = 200
-    """Copy the online networks into the target networks every this many episodes."""
+    target_every: int | None = None
+    """Copy the online networks into the target networks every this many episodes;
+    unset: the env's measured interval (200 unless its entry says otherwise: 20 for Switch)."""
     grad_clip: float | None = None
     """Max per-seed gradient L2 norm (over that seed's agent and mixer parameters);
     None = no clipping."""
@@ -96,14 +99,25 @@ class LearnerConfig:
     action, the target networks evaluate it (pymarl's QMIX)."""
 
 
+UNSET_FALLBACKS: dict[str, Any] = {
+    "learner.lr": 1e-3,
+    "learner.target_every": 200,
+    "exploration.anneal_fraction": 0.3,
+}
+"""What a measured setting left unset is where the env's registry entry says nothing
+(the paper's settings); ``relnet_marl.envs.resolve_config`` fills them in."""
+
+
 @dataclass
 class ExplorationConfig:
     eps_start: float = 1.0
     """Epsilon of the epsilon-greedy behaviour policy at episode 0."""
     eps_end: float = 0.05
     """Epsilon after annealing (kept for the rest of training)."""
-    anneal_fraction: float = 0.3
-    """Epsilon falls linearly over this fraction of the episode budget."""
+    anneal_fraction: float | None = None
+    """Epsilon falls linearly over this fraction of the episode budget; unset: the env's
+    measured schedule (0.3 unless its entry says otherwise: the first 400 episodes for
+    Switch with 3-4 agents)."""
     restart_at_freeze: bool = False
     """Anneal again from ``eps_start`` after each freeze (``run.freeze``): the agents still
     learning face a new world (the frozen one no longer changes), and a fresh anneal lets
@@ -120,7 +134,10 @@ class RunConfig:
     seeds: tuple[int, ...] = (0,)
     """The population: one independent run per seed, trained together."""
     test_every: int = 50
-    """A greedy test episode every this many training episodes (and one at the end)."""
+    """A greedy test every this many training episodes (and one at the end)."""
+    test_episodes: int | None = None
+    """Greedy episodes averaged per test and in the final result; unset: the env's
+    entry's (1 for the deterministic built-in worlds, 10 for other envs)."""
     checkpoint_every: int = 1000
     """Write the checkpoint every this many episodes (and at the end)."""
     freeze: tuple[str, ...] = ()
@@ -161,17 +178,55 @@ class TrainConfig:
         for section, values in data.items():
             if not isinstance(values, dict):
                 raise ConfigError(f"config section {section!r} must be a mapping")
+            if section == "env":
+                values = _migrate_env_section(values)
             for key, value in values.items():
                 self.set(f"{section}.{key}", value)
 
     def set(self, key: str, value: object) -> None:
-        """Set the field ``section.name`` from a value or from command-line text."""
+        """Set the field ``section.name`` from a value or from command-line text;
+        ``env.kwargs.NAME`` sets one env keyword argument (text read as a YAML scalar)."""
+        if key.removeprefix("env.") in _LEGACY_ENV_KEYS:  # relnet 0.1's env.n_agents etc.
+            key = f"env.kwargs.{key.removeprefix('env.')}"
+        if key.startswith("env.kwargs."):
+            name = key.removeprefix("env.kwargs.")
+            if not name.isidentifier():
+                raise ConfigError(f"{key}: {name!r} is not a keyword argument name")
+            self.env.kwargs[name] = yaml_scalar(value) if isinstance(value, str) else value
+            return
         section, _, name = key.partition(".")
         target = getattr(self, section, None) if section in _sections() else None
         if target is None or name not in {f.name for f in dataclasses.fields(target)}:
             raise ConfigError(f"unknown config key {key!r} (see `relnet train --help`)")
         kind = typing.get_type_hints(type(target))[name]
         setattr(target, name, _coerce(kind, value, key))
+
+
+_LEGACY_ENV_KEYS = ("n_agents", "scenario", "full_observable", "clock")
+"""``env`` fields of config files written before ``env.kwargs`` (relnet 0.1's runs)."""
+
+
+def _migrate_env_section(values: dict[str, Any]) -> dict[str, Any]:
+    """An old ``env`` section's world options as ``kwargs``: those its env takes, not None."""
+    legacy = {k: values[k] for k in _LEGACY_ENV_KEYS if k in values}
+    if not legacy:
+        return values
+    from relnet_marl.envs import accepted_kwargs
+
+    accepted = accepted_kwargs(str(values.get("name", EnvConfig.name)))
+    kwargs = {
+        k: v for k, v in legacy.items() if v is not None and (accepted is None or k in accepted)
+    }
+    rest = {k: v for k, v in values.items() if k not in legacy}
+    return {**rest, "kwargs": {**kwargs, **rest.get("kwargs", {})}}
+
+
+def yaml_scalar(text: str) -> Any:
+    """Command-line text as YAML reads it: ``3`` an int, ``true`` a bool, ``[a, b]`` a list."""
+    try:
+        return yaml.safe_load(text) if text.strip() else ""
+    except yaml.YAMLError:
+        return text
 
 
 def _sections() -> list[str]:
@@ -191,6 +246,10 @@ def _coerce(kind: Any, value: object, key: str) -> Any:
         if not isinstance(items, list | tuple):
             raise ConfigError(f"{key}: expected a comma-separated list, got {value!r}")
         return tuple(_coerce(args[0], v.strip() if isinstance(v, str) else v, key) for v in items)
+    if origin is dict:
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise ConfigError(f"{key}: expected a mapping of names to values, got {value!r}")
+        return dict(value)
     if kind is bool:
         if isinstance(value, bool):
             return value
@@ -209,6 +268,58 @@ def _coerce(kind: Any, value: object, key: str) -> Any:
             raise ConfigError(f"{key}: expected text, got {value!r}")
         return value
     raise TypeError(f"config field type {kind!r} is not supported")  # a bug in this module
+
+
+def validate(config: TrainConfig) -> None:
+    """Reject settings that cannot make a run, with a message naming the setting
+    (on a resolved config: ``relnet_marl.envs.resolve_config``)."""
+    run, lrn, rep, exp = config.run, config.learner, config.replay, config.exploration
+    checks = [
+        (
+            run.episodes is None or run.episodes > 0,
+            f"run.episodes must be positive, got {run.episodes}",
+        ),
+        (len(run.seeds) > 0, "run.seeds must name at least one seed"),
+        (len(set(run.seeds)) == len(run.seeds), f"run.seeds has duplicates: {list(run.seeds)}"),
+        (run.threads > 0, f"run.threads must be positive, got {run.threads}"),
+        (run.test_every > 0, f"run.test_every must be positive, got {run.test_every}"),
+        (
+            run.checkpoint_every > 0,
+            f"run.checkpoint_every must be positive, got {run.checkpoint_every}",
+        ),
+        (
+            rep.capacity > 0 and rep.batch_size > 0,
+            "replay.capacity and replay.batch_size must be positive",
+        ),
+        (lrn.grad_steps >= 0, f"learner.grad_steps must be >= 0, got {lrn.grad_steps}"),
+        (
+            lrn.target_every is not None and lrn.target_every > 0,
+            f"learner.target_every must be positive, got {lrn.target_every}",
+        ),
+        (lrn.lr is not None and lrn.lr > 0, f"learner.lr must be positive, got {lrn.lr}"),
+        (
+            lrn.grad_clip is None or lrn.grad_clip > 0,
+            f"learner.grad_clip must be positive or none, got {lrn.grad_clip}",
+        ),
+        (0.0 <= lrn.gamma <= 1.0, f"learner.gamma must be in [0, 1], got {lrn.gamma}"),
+        (0.0 <= exp.eps_end <= 1.0 and 0.0 <= exp.eps_start <= 1.0, "epsilons must be in [0, 1]"),
+        (
+            exp.anneal_fraction is not None and 0.0 < exp.anneal_fraction <= 1.0,
+            "exploration.anneal_fraction must be in (0, 1]",
+        ),
+        (
+            run.test_episodes is None or run.test_episodes > 0,
+            f"run.test_episodes must be positive, got {run.test_episodes}",
+        ),
+        (
+            config.env.max_steps is None or config.env.max_steps > 0,
+            f"env.max_steps must be positive, got {config.env.max_steps}",
+        ),
+        (all(h > 0 for h in config.network.hidden), "network.hidden widths must be positive"),
+    ]
+    for ok, message in checks:
+        if not ok:
+            raise ConfigError(message)
 
 
 def load_config_file(path: str | Path) -> dict[str, Any]:

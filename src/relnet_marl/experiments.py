@@ -1,34 +1,13 @@
 """The paper's experiments (Tables I and II) as presets, with the paper's numbers beside them.
 
 Each id names one setting: a world, a relational graph, a mixer, an episode budget
-and a freeze schedule. ``x-vdn`` is VDN (graph a, d or h: self-loops only); the
-letter is the graph preset (``relnet graphs show b``). The paper's budgets are used
-where it names them (RC-RM 25000, DRC-RM 40000, RC-BC 10000, frozen 1000 + 9000);
-elsewhere the trainer's default budget for that world, except switch3-g (20000: red,
-which must cross last on a weight of 0.2, first crossed between episodes 3950 and 9100
-and was across in 9 seeds of 10 at episode 10,000, in all 10 at 20,000).
-
-Switch experiments deviate from the paper's stated settings in measured ways
-(``switch_settings``): agents observe every agent's position (ma-gym's v1), and
-targets are copied every 20 episodes. With own-position observations and a copy
-every 200 episodes, RA-VDN (b) on Switch-2 learnt nothing in 1800 episodes; with
-these two changes every seed reached the optimum by episode 2700. With 3 and 4
-agents, epsilon also reaches its floor after the first 400 episodes (instead of 30%
-of the budget) and the learning rate is 5e-4 (instead of 1e-3). A random move of any
-one agent blocks the bridge for all, so little is learnt while epsilon is high; and
-the two together decide which crossing order a seed settles into: on switch3-e the
-four seeds of ten that held the wrong order with 1e-3 and a 1000-episode anneal all
-found the optimum with both changes, one with either change alone. The frozen
-experiment anneals over the first 500 episodes, so that the agent frozen at episode
-1000 has been trained greedily before it is frozen; from then on the frozen agent
-acts greedily and the others anneal again from epsilon 1 (blue, which must follow
-yellow, did so in 5 seeds of 10 this way, in 1 when training simply went on).
-
-The RC-BC experiments (VDN and (b)) also learn at rate 5e-4: with 1e-3 the greedy
-policy kept switching away from the optimum late in training (over the last 60 greedy
-tests of each seed, at the optimum in 512 of 600 with (b), 450 with VDN; with 5e-4 in
-538 and 529), and a seed's final test could catch it off the optimum. The other grid
-scenarios keep the paper's settings; they reach their optima with them.
+and a freeze schedule; everything else is the env's registry entry's measured
+defaults (``relnet_marl.envs``). ``x-vdn`` is VDN (graph a, d or h: self-loops only);
+the letter is the graph preset (``relnet graphs show b``). Budgets are the paper's
+where it names them, else the env's; switch3-g trains 20000 episodes (red, which
+must cross last on a weight of 0.2, was across in 9 seeds of 10 at 10,000, all 10 at
+20,000). The frozen experiment anneals over its first 500 episodes, then the frozen
+agent acts greedily and the others anneal again (see docs/ and the README).
 """
 
 from __future__ import annotations
@@ -48,25 +27,32 @@ class Experiment:
     env: str
     graph: str
     episodes: int
-    n_agents: int = 2
-    scenario: str | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """The world's options (the env's keyword arguments) specific to this experiment."""
     mixer: str = "vdn"
     freeze: tuple[str, ...] = ()
     paper: dict[str, tuple[float, float]] = field(default_factory=dict)
     """The paper's (mean, 95% CI half-width) per agent."""
     settings: dict[str, Any] = field(default_factory=dict)
-    """Config keys (``section.name``) that differ from the trainer's defaults."""
+    """Config keys (``section.name``) specific to the experiment."""
 
     @property
     def is_vdn(self) -> bool:
         """Self-loops only: success is judged on the collective reward."""
         return self.id.endswith("-vdn")
 
+    @property
+    def scenario(self) -> str | None:
+        return self.env_kwargs.get("scenario")
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.paper)
+
     def config(self, seeds: tuple[int, ...]) -> TrainConfig:
         cfg = TrainConfig()
         cfg.env.name = self.env
-        cfg.env.n_agents = self.n_agents
-        cfg.env.scenario = self.scenario
+        cfg.env.kwargs = dict(self.env_kwargs)
         cfg.reward.graph = self.graph
         cfg.mixer.name = self.mixer
         cfg.run.episodes = self.episodes
@@ -78,37 +64,25 @@ class Experiment:
         return cfg
 
 
-GRID_SETTINGS: dict[str, dict[str, Any]] = {"rc_bc": {"learner.lr": 5e-4}}
-"""Per scenario, the measured deviations from the paper's settings (module docstring)."""
-
-
 def _grid(id_: str, graph: str, red: tuple[float, float], blue: tuple[float, float]) -> Experiment:
     scenario = id_.split("-")[0]
     return Experiment(
         id=id_,
         table="I",
         env="resource_grid",
-        scenario=scenario,
+        env_kwargs={"scenario": scenario},
         graph=graph,
         episodes=GRID_EPISODES[scenario],
         paper={"red": red, "blue": blue},
-        settings=GRID_SETTINGS.get(scenario, {}),
     )
 
 
-SWITCH_SETTINGS = {"env.full_observable": True, "learner.target_every": 20}
-
-
-def switch_settings(n_agents: int, episodes: int, freeze_at: int | None = None) -> dict[str, Any]:
-    """The measured Switch settings (see the module docstring) for ``n_agents`` and a
-    budget of ``episodes``."""
-    if n_agents == 2:
-        return SWITCH_SETTINGS
-    settings = {**SWITCH_SETTINGS, "learner.lr": 5e-4}
-    if freeze_at is None:
-        return {**settings, "exploration.anneal_fraction": 400 / episodes}
+def frozen_settings(freeze_at: int, episodes: int) -> dict[str, Any]:
+    """The frozen experiment: epsilon reaches its floor halfway to the freeze, so the agent
+    frozen then was trained greedily; afterwards it acts greedily and the others anneal
+    again from 1 (blue, which must follow yellow, did so in 5 seeds of 10 this way, in 1
+    when training simply went on)."""
     return {
-        **settings,
         "exploration.anneal_fraction": freeze_at // 2 / episodes,
         "exploration.restart_at_freeze": True,
         "exploration.frozen_greedy": True,
@@ -130,11 +104,11 @@ def _switch(
         id=id_,
         table="II",
         env="switch",
-        n_agents=n,
+        env_kwargs={"n_agents": n},
         graph=graph,
         episodes=episodes,
         paper=dict(zip(agents, paper, strict=True)),
-        settings=switch_settings(n, episodes, freeze_at),
+        settings={} if freeze_at is None else frozen_settings(freeze_at, episodes),
         freeze=() if freeze_at is None else (f"{agents[-1]}@{freeze_at}",),
     )
 

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from relnet_marl.aggregators import Aggregator
-from relnet_marl.config import LearnerConfig
+from relnet_marl.config import UNSET_FALLBACKS, LearnerConfig
 from relnet_marl.networks import AgentNetworks
 
 Batch = Mapping[str, torch.Tensor]
@@ -71,7 +71,9 @@ class Learner:
         self.mixer_params = list(mixer.parameters())
         self.net.flat_P.grad = torch.zeros_like(self.net.flat_P)
         self.optimizer = torch.optim.Adam(
-            [self.net.flat_P, *self.mixer_params], lr=config.lr, fused=True
+            [self.net.flat_P, *self.mixer_params],
+            lr=UNSET_FALLBACKS["learner.lr"] if config.lr is None else config.lr,
+            fused=True,
         )
         self.frozen_agents: list[int] = []
         self._frozen: tuple[torch.Tensor, torch.Tensor] | None = None

@@ -1,7 +1,7 @@
 """An animation of one greedy episode of a trained population (``relnet eval --render``).
 
-The episode runs through the PettingZoo env (not the batched core), so what is drawn
-is exactly what a user of the env would see the first seed's policy do.
+The episode runs through the PettingZoo env via the adapter (not the batched core), so
+what is drawn is exactly what a user of the env would see the first seed's policy do.
 """
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from relnet_marl.adapter import ParallelVecEnv
 from relnet_marl.envs import make_env
+from relnet_marl.rollout import epsilon_greedy
 
 if TYPE_CHECKING:
     from relnet_marl.runner import Trainer
@@ -21,22 +23,19 @@ if TYPE_CHECKING:
 def greedy_frames(trainer: Trainer, seed_index: int = 0) -> list[np.ndarray]:
     """RGB frames of one greedy episode of seed ``trainer.seeds[seed_index]``."""
     env = make_env(trainer.config.env, render_mode="rgb_array")
-    obs, infos = env.reset()
-    agents = trainer.agents
-    S, A, K = len(trainer.seeds), len(agents), trainer.core.n_actions
+    one = ParallelVecEnv(lambda: env, 1, trainer.config.env.name, trainer.env.max_steps)
+    step, live_1A = one.reset([0])
     frames = [env.render()]
-    while env.agents:
-        obs_SA1O = torch.zeros(S, A, 1, trainer.core.obs_dim)
-        mask_AK = np.ones((A, K), dtype=bool)
-        for i, agent in enumerate(agents):
-            if agent in obs:
-                obs_SA1O[:, i, 0] = torch.from_numpy(np.array(obs[agent], dtype=np.float32))
-                mask_AK[i] = np.asarray(infos[agent].get("action_mask", mask_AK[i]), dtype=bool)
+    for _ in range(one.max_steps):
+        if not live_1A.any():
+            break
+        obs_SA1O = torch.from_numpy(step.obs_SAO).expand(len(trainer.seeds), -1, -1).unsqueeze(2)
         with torch.inference_mode():
-            q_AK = trainer.learner.net(obs_SA1O)[seed_index, :, 0].numpy()
-        best_A = np.where(mask_AK, q_AK, -np.inf).argmax(1)
-        actions = {a: int(best_A[i]) for i, a in enumerate(agents) if a in env.agents}
-        obs, _, _, _, infos = env.step(actions)
+            q_1AK = trainer.learner.net(obs_SA1O)[seed_index : seed_index + 1, :, 0].numpy()
+        step, _, terminated_1A, truncated_1A = one.step(
+            epsilon_greedy(q_1AK, step.mask_SAK, None, 0.0)
+        )
+        live_1A &= ~terminated_1A & ~truncated_1A
         frames.append(env.render())
     return frames
 

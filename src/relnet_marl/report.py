@@ -19,10 +19,10 @@ from typing import Any
 import numpy as np
 
 from relnet_envs.solver import JointModel, enumerate_states, solve
-from relnet_marl.envs import make_core
+from relnet_marl.envs import make_core, resolve_config
 from relnet_marl.experiments import EXPERIMENTS, Experiment
 from relnet_marl.graphs import resolve_graph
-from relnet_marl.runner import write_atomic
+from relnet_marl.rundir import write_atomic
 
 AGENT_COLOURS = {"red": "#d62728", "blue": "#1f77b4", "green": "#2ca02c", "yellow": "#e6be00"}
 _TOL = 1e-6
@@ -46,8 +46,8 @@ def optimal_outcomes(
     exp: Experiment, cache: dict[tuple, JointModel] | None = None
 ) -> list[dict[str, float]]:
     """Every optimal outcome of the experiment's world under its graph's weights."""
-    config = exp.config(seeds=(0,))
-    key = (config.env.name, config.env.n_agents, config.env.scenario)
+    config = resolve_config(exp.config(seeds=(0,)))
+    key = (config.env.name, json.dumps(config.env.kwargs, sort_keys=True))
     cache = {} if cache is None else cache
     if key not in cache:
         cache[key] = enumerate_states(make_core(config.env))
@@ -78,7 +78,7 @@ def experiment_result(exp: Experiment, summary: dict[str, Any], cache: dict) -> 
         "id": exp.id,
         "table": exp.table,
         "env": summary["env"],
-        "scenario": summary.get("scenario"),
+        "scenario": exp.scenario,
         "n_agents": summary["n_agents"],
         "graph": exp.graph,
         "mixer": summary["mixer"],

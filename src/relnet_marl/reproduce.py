@@ -32,9 +32,11 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from relnet_marl.config import ConfigError, TrainConfig
+from relnet_marl.envs import resolve_config
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
-from relnet_marl.runner import Trainer, config_graph, write_atomic
+from relnet_marl.rundir import write_atomic
+from relnet_marl.runner import Trainer, config_graph
 
 BACKENDS = ("local", "ray")
 MAX_RETRIES = 3
@@ -59,7 +61,10 @@ def is_current(run_dir: Path, config: TrainConfig) -> bool:
         graph = json.loads((run_dir / "graph.json").read_text())
     except (OSError, json.JSONDecodeError, ConfigError):
         return False
-    return saved == config and graph == config_graph(config).to_dict()
+    agents = graph.get("agents") if isinstance(graph, dict) else None
+    if resolve_config(saved) != resolve_config(config) or not isinstance(agents, list):
+        return False
+    return graph == config_graph(config, agents).to_dict()
 
 
 def is_finished(run_dir: Path, config: TrainConfig) -> bool:
@@ -78,14 +83,15 @@ def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir
     """Train one experiment into its run directory, resuming it if it was interrupted;
     returns the episode it resumed from (0: trained from scratch)."""
     config, run_dir = _config(exp_id, seeds, episodes), Path(run_dir)
-    try:
-        trainer = Trainer.resume(run_dir) if is_current(run_dir, config) else None
-    except ValueError:  # no checkpoint yet, or an unreadable one
-        trainer = None
-    if trainer is not None:
-        start = trainer.episode
-        trainer.train(run_dir, resume=True)
-        return start
+    if is_current(run_dir, config):
+        try:
+            trainer, resumed = Trainer.open(config, run_dir)
+        except ValueError:  # an unreadable checkpoint: train again
+            trainer, resumed = None, False
+        if trainer is not None:
+            start = trainer.episode
+            trainer.train(run_dir, resume=resumed)
+            return start
     shutil.rmtree(run_dir, ignore_errors=True)
     Trainer(config).train(run_dir)
     return 0

@@ -1,0 +1,137 @@
+"""Acting and collecting: epsilon-greedy actions and whole episodes of every seed.
+
+This is the controller half of the trainer (learning is ``learner.py``): all seeds'
+env copies step in lock step through one ``VecEnv``, act through one batched forward
+pass of the agent networks, and write into preallocated episode buffers, from which
+the replay memory takes each seed's transitions. Copies that finish early idle until
+the slowest is done; their idle steps are never stored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from relnet_marl.envs import VecEnv
+from relnet_marl.networks import AgentNetworks
+
+
+@dataclass
+class EpisodeBuffers:
+    """One episode of all seeds, preallocated: ``(S, T + 1, ...)``.
+
+    Index t holds what the agents see before step t (``obs``, ``mask``, ``state``, and
+    ``alive``: still acting) and what step t did (``action``, ``reward``, and
+    ``next_alive``: not terminated by it). ``next_alive`` is its own buffer because a
+    truncated agent stops acting but is not finished: its transition bootstraps.
+    """
+
+    obs: torch.Tensor
+    mask: torch.Tensor
+    alive: torch.Tensor
+    next_alive: torch.Tensor
+    state: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+
+    @classmethod
+    def allocate(cls, S: int, T: int, A: int, n_obs: int, K: int, D: int) -> EpisodeBuffers:
+        return cls(
+            obs=torch.zeros(S, T + 1, A, n_obs),
+            mask=torch.zeros(S, T + 1, A, K, dtype=torch.bool),
+            alive=torch.zeros(S, T + 1, A, dtype=torch.bool),
+            next_alive=torch.zeros(S, T + 1, A, dtype=torch.bool),
+            state=torch.zeros(S, T + 1, D),
+            action=torch.zeros(S, T + 1, A, dtype=torch.long),
+            reward=torch.zeros(S, T + 1, A),
+        )
+
+    def transitions(self) -> dict[str, torch.Tensor]:
+        """Replay fields ``(S, T, ...)``; step t's transition is index t -> t + 1."""
+        return {
+            "obs": self.obs[:, :-1],
+            "next_obs": self.obs[:, 1:],
+            "next_mask": self.mask[:, 1:],
+            "alive": self.alive[:, :-1],
+            "next_alive": self.next_alive[:, :-1],
+            "state": self.state[:, :-1],
+            "next_state": self.state[:, 1:],
+            "action": self.action[:, :-1],
+            "reward": self.reward[:, :-1],
+        }
+
+
+def epsilon_greedy(
+    q_SAK: np.ndarray,
+    mask_SAK: np.ndarray,
+    u_SAK1: np.ndarray | None,
+    epsilon: float,
+    greedy_agents: Sequence[int] = (),
+) -> np.ndarray:
+    """``action_SA``: the best allowed action, or with probability epsilon a uniformly
+    random allowed one. ``u_SAK1`` are uniforms in [0, 1): ``[..., 0]`` decides whether
+    to explore, ``[..., 1:]`` pick the random action (the largest allowed one wins);
+    None means greedy. ``greedy_agents`` never explore (frozen agents)."""
+    action_SA = np.where(mask_SAK, q_SAK, -np.inf).argmax(2)
+    if u_SAK1 is None:
+        return action_SA
+    random_SA = np.where(mask_SAK, u_SAK1[..., 1:], -1.0).argmax(2)
+    explore_SA = u_SAK1[..., 0] < epsilon
+    if len(greedy_agents):
+        explore_SA[:, list(greedy_agents)] = False
+    return np.where(explore_SA, random_SA, action_SA)
+
+
+class Collector:
+    """Runs episodes of every seed's env copy with the seeds' current agent networks."""
+
+    def __init__(self, env: VecEnv, net: AgentNetworks, n_seeds: int) -> None:
+        self.env, self.net, self.n_seeds = env, net, n_seeds
+        A = len(env.agents)
+        self.buffers = EpisodeBuffers.allocate(
+            n_seeds, env.max_steps, A, env.obs_dim, env.n_actions, env.state_dim
+        )
+        b = self.buffers
+        self._np = [t.numpy() for t in (b.obs, b.mask, b.alive, b.next_alive, b.state)]
+        self._np += [b.action.numpy(), b.reward.numpy()]
+
+    def rollout(
+        self,
+        reset_seeds_S: Sequence[int],
+        epsilon: float,
+        noise_STAK1: np.ndarray | None,
+        greedy_agents: Sequence[int] = (),
+    ) -> tuple[np.ndarray, torch.Tensor]:
+        """One episode of every seed into the buffers (copy s reset with ``reset_seeds_S[s]``).
+
+        Returns per-agent undiscounted returns ``(S, A)`` and ``length_S``, each seed's
+        number of steps before all its agents finished or time ran out.
+        ``noise_STAK1`` None means greedy actions (a test episode). The loop works on
+        numpy views of the buffers: no tensors are made per step but activations.
+        """
+        env, T = self.env, self.env.max_steps
+        obs, mask, alive, next_alive, gstate, action, reward = self._np
+        step, live_SA = env.reset(reset_seeds_S)
+        returns_SA = np.zeros(live_SA.shape)
+        t = 0
+        with torch.inference_mode():
+            while True:
+                obs[:, t], mask[:, t], gstate[:, t] = step.obs_SAO, step.mask_SAK, step.state_SD
+                alive[:, t] = live_SA
+                if t == T or not live_SA.any():
+                    break
+                q_SAK = self.net(self.buffers.obs[:, t].unsqueeze(2))[:, :, 0].numpy()
+                u_SAK1 = None if noise_STAK1 is None else noise_STAK1[:, t]
+                action_SA = epsilon_greedy(q_SAK, mask[:, t], u_SAK1, epsilon, greedy_agents)
+                action[:, t] = action_SA
+                step, reward_SA, terminated_SA, truncated_SA = env.step(action_SA)
+                reward[:, t] = reward_SA
+                returns_SA += reward_SA
+                next_alive[:, t] = live_SA & ~terminated_SA
+                live_SA = live_SA & ~terminated_SA & ~truncated_SA
+                t += 1
+        length_S = torch.from_numpy(alive[:, :t].any(axis=2).sum(axis=1))
+        return returns_SA, length_S
