@@ -32,3 +32,24 @@ def built_or_one_line_error(build, error: type[Exception] = ValueError):
     assert message
     assert "\n" not in message
     return None
+
+
+def interrupted_then_resumed(argv: list[str], kill_after: int, monkeypatch, capsys) -> str:
+    """``relnet train ARGV`` interrupted right after logging episode ``kill_after``, then
+    the same command with ``--resume``; returns what the resumed run printed on stderr."""
+    from relnet_marl.cli import main
+    from relnet_marl.rundir import RunWriter
+
+    log = RunWriter.log
+
+    def log_then_die(self, episode, *args):
+        log(self, episode, *args)
+        if episode == kill_after:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(RunWriter, "log", log_then_die)
+    assert main(argv) == 130
+    monkeypatch.setattr(RunWriter, "log", log)
+    capsys.readouterr()
+    assert main([*argv, "--resume"]) == 0
+    return capsys.readouterr().err

@@ -145,6 +145,11 @@ class GridParallelEnv(ParallelEnv):
         return None
 
     @property
+    def max_steps(self) -> int:
+        """The time limit: every agent still live after this many steps is truncated."""
+        return self._max_steps
+
+    @property
     def state_space(self) -> spaces.Box:
         """The global state (for centralised training, e.g. QMIX's mixer)."""
         return self._state_space

@@ -214,17 +214,24 @@ def lookup(spec: str) -> EnvEntry:
         if not callable(make):
             raise EnvError(f"env {spec!r}: {module!r} has no callable {attr!r}")
         return EnvEntry(make=make)
-    if "." in spec or spec.isidentifier():
-        module = _import(spec, spec) if "." in spec else None
-        make = getattr(module, "parallel_env", None)
-        if callable(make):
-            return EnvEntry(make=make)
-        if module is not None:
-            raise EnvError(f"env {spec!r}: the module has no parallel_env function")
-    raise EnvError(
+    unknown = EnvError(
         f"unknown env {spec!r}: not a registered name ({', '.join(ENVS.names())}), a PettingZoo"
         " id, a module with parallel_env, or module:callable"
     )
+    if not all(part.isidentifier() for part in spec.split(".")):
+        raise unknown
+    try:
+        module = importlib.import_module(spec)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and spec.startswith(exc.name) and "." not in spec:
+            raise unknown from None
+        raise EnvError(f"env {spec!r}: cannot import {spec!r}: {exc}") from None
+    except ImportError as exc:
+        raise EnvError(f"env {spec!r}: cannot import {spec!r}: {exc}") from None
+    make = getattr(module, "parallel_env", None)
+    if not callable(make):
+        raise EnvError(f"env {spec!r}: the module has no parallel_env function")
+    return EnvEntry(make=make)
 
 
 def env_kwargs(config: EnvConfig) -> dict[str, Any]:
