@@ -19,6 +19,8 @@ from relnet_marl.envs import make_core
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.runner import Trainer
 
+pytestmark = pytest.mark.slow  # minutes: real populations to convergence
+
 RC = {"env.name": "resource_grid", "env.scenario": "rc", "run.seeds": "0,1,2,3,4"}
 RC_EPISODES = 1200
 # Switch with every agent seeing all positions (ma-gym's v1) and target copies every 20

@@ -23,6 +23,7 @@ def _committed() -> dict[str, dict]:
     return {e["id"]: e for e in json.loads((RESULTS / "results.json").read_text())["experiments"]}
 
 
+@pytest.mark.slow  # solves every experiment's world exactly (~10 s)
 def test_results_json_and_md_follow_from_the_committed_runs() -> None:
     committed = _committed()
     assert committed
@@ -38,6 +39,7 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()
 
 
+@pytest.mark.slow  # ten seeds of rc-c's full budget
 @pytest.mark.parametrize("exp_id", ["rc-c"])
 def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_path: Path) -> None:
     """All ten seeds retrained as one population: every metrics file is the committed bytes.
