@@ -127,20 +127,53 @@ def test_interrupt_at_each_point_of_the_checkpoint_cycle_resumes_exactly(
         _assert_same_run(tmp_path / "reference", run_dir)
 
 
-def test_a_seed_whose_loss_turns_nan_fails_alone(capsys) -> None:
+def _seed_params(trainer: Trainer, s: int) -> list[torch.Tensor]:
+    """Seed ``s``'s agent and mixer parameters, online and target."""
+    learner, out = trainer.learner, []
+    for net in (learner.net, learner.target_net):
+        out += [v.view(len(trainer.seeds), -1)[s] for v in net.views(net.flat_P)]
+    for mixer in (learner.mixer, learner.target_mixer):
+        out += [p.detach()[s] for p in mixer.parameters()]
+    return out
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [{}, {"mixer.name": "qmix", "learner.grad_clip": 1.0}],
+    ids=["vdn", "qmix-clipped"],
+)
+def test_a_seed_whose_loss_turns_nan_fails_alone(capsys, settings: dict) -> None:
+    """Seed 1's network is poisoned: it fails, named; seeds 0 and 2 end with exactly the
+    weights of a clean run (which moved them: 40 episodes, targets copied every 10)."""
     config = TrainConfig()
-    for key, value in {"run.seeds": "0,1,2", "run.episodes": 12, "network.hidden": "16,16"}.items():
+    for key, value in {
+        "run.seeds": "0,1,2",
+        "run.episodes": 40,
+        "network.hidden": "16,16",
+        "learner.target_every": 10,
+        "replay.batch_size": 8,
+        "learner.grad_steps": 4,
+        **settings,
+    }.items():
         config.set(key, value)
-    clean = Trainer(config).train()
+    clean = Trainer(config)
+    initial = [[p.clone() for p in _seed_params(clean, s)] for s in range(3)]
+    clean_summary = clean.train()
     poisoned = Trainer(config)
     poisoned.learner.net.views(poisoned.learner.net.flat_P)[2].view(3, 2, -1)[1].fill_(torch.nan)
     summary = poisoned.train()
     err = capsys.readouterr().err
     assert "seed 1 failed: non-finite loss at episode 1" in err
     assert summary["failed"] == {"1": "non-finite loss at episode 1"}
-    assert clean["failed"] == {}
+    assert clean_summary["failed"] == {}
+    for s in (0, 2):
+        trained, start = _seed_params(clean, s), initial[s]
+        assert all(torch.isfinite(p).all() for p in trained)
+        assert not torch.equal(trained[0], start[0])  # training changed the weights
+        for p_clean, p_poisoned in zip(trained, _seed_params(poisoned, s), strict=True):
+            assert torch.equal(p_clean, p_poisoned)
     for agent, stats in summary["final"].items():
-        expected = clean["final"][agent]["per_seed"]
+        expected = clean_summary["final"][agent]["per_seed"]
         assert stats["per_seed"] == [expected[0], None, expected[2]]
         assert stats["mean"] == pytest.approx((expected[0] + expected[2]) / 2)
 

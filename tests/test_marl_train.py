@@ -135,6 +135,29 @@ def test_run_directory_and_eval(tmp_path) -> None:
     )
 
 
+def test_the_summary_mean_and_ci_come_from_the_test_returns(tmp_path, monkeypatch) -> None:
+    """Test returns that differ across seeds (the real ones are often equal, so 0 == 0):
+    each seed's metrics hold its own, and the summary has their mean and Student-t 95%
+    half-width, ``t_{0.975, 2} * sd / sqrt(3)`` with t_{0.975, 2} = 4.302653."""
+    trainer = Trainer(_config(run__seeds="0,1,2", run__episodes=4, run__test_every=2))
+    returns_SA = np.array([[1.5, -2.0], [4.0, 3.0], [-0.5, 3.0]])
+    monkeypatch.setattr(trainer, "test_episode", lambda: returns_SA.copy())
+    summary = trainer.train(out_dir=tmp_path)
+    red, blue = summary["final"]["red"], summary["final"]["blue"]
+    assert red["per_seed"] == [1.5, 4.0, -0.5]
+    assert red["mean"] == pytest.approx(5.0 / 3, abs=1e-6)
+    # red: deviations -1/6, 7/3, -13/6 -> sd^2 = (1/36 + 49/9 + 169/36) / 2 = 61/12
+    assert red["ci95"] == pytest.approx(4.302653 * (61 / 12) ** 0.5 / 3**0.5, abs=1e-5)
+    assert blue["mean"] == pytest.approx(4.0 / 3, abs=1e-6)
+    # blue: deviations -10/3, 5/3, 5/3 -> sd^2 = (100 + 25 + 25) / 9 / 2 = 25/3
+    assert blue["ci95"] == pytest.approx(4.302653 * (25 / 3) ** 0.5 / 3**0.5, abs=1e-5)
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    for s in range(3):
+        rows = list(csv.DictReader((tmp_path / f"metrics_seed{s}.csv").open()))
+        tested = [(float(r["test_red"]), float(r["test_blue"])) for r in rows if r["test_red"]]
+        assert tested == [tuple(returns_SA[s])] * 2  # episodes 2 and 4
+
+
 @pytest.mark.parametrize(("agent", "at"), [(1, 5), (0, 0)])
 def test_freeze_schedule_stops_one_agents_updates(agent: int, at: int) -> None:
     """Frozen after episode ``at`` (0: never updated at all); the other agent learns on."""

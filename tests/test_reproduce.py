@@ -12,10 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.reproduce import reproduce
+from relnet_marl.runner import Trainer
 
 TINY = {"seeds": (0, 1), "episodes": 20}
 
@@ -23,6 +25,45 @@ TINY = {"seeds": (0, 1), "episodes": 20}
 def _per_seed(out: Path) -> dict[str, dict]:
     data = json.loads((out / "results.json").read_text())
     return {e["id"]: {a: v["per_seed"] for a, v in e["final"].items()} for e in data["experiments"]}
+
+
+def _preset(exp_id: str, episodes: int):
+    config = EXPERIMENTS[exp_id].config(TINY["seeds"])
+    config.run.episodes = episodes
+    return config
+
+
+def _run_bytes(run_dir: Path) -> dict[str, bytes]:
+    """A run's metrics, byte for byte (they hold every episode's losses and returns)."""
+    return {p.name: p.read_bytes() for p in sorted(run_dir.glob("metrics_seed*.csv"))}
+
+
+def _learner_state(run_dir: Path) -> dict[str, torch.Tensor]:
+    """The final checkpoint's learner: agent networks and mixer, online and target."""
+    state = torch.load(run_dir / "checkpoint.pt", weights_only=True)["learner"]
+    return {
+        f"{part}.{key}": value
+        for part in ("net", "mixer", "target_net", "target_mixer")
+        for key, value in state[part].items()
+    }
+
+
+def _assert_same_runs(out: Path, reference: Path, ids: list[str], episodes: int) -> None:
+    """Same metrics bytes and bit-identical learners, after ``episodes`` real episodes
+    whose training moved every learner away from its initial weights."""
+    for exp_id in ids:
+        run, ref = out / "runs" / exp_id, reference / "runs" / exp_id
+        assert json.loads((run / "summary.json").read_text())["episodes"] == episodes
+        metrics = _run_bytes(run)
+        assert metrics == _run_bytes(ref), exp_id
+        for data in metrics.values():
+            assert data.decode().count("\n") == episodes + 1  # header and one row each
+        state, ref_state = _learner_state(run), _learner_state(ref)
+        assert state.keys() == ref_state.keys()
+        for key, value in state.items():
+            assert torch.equal(value, ref_state[key]), (exp_id, key)
+        initial = Trainer(_preset(exp_id, episodes)).learner.net.state_dict()
+        assert any(not torch.equal(state[f"net.{k}"], v) for k, v in initial.items()), exp_id
 
 
 def test_every_paper_experiment_is_a_preset() -> None:
@@ -120,6 +161,7 @@ def test_a_finished_run_of_an_older_preset_is_rerun(
             local_run / "runs" / "rc-c" / name
         ).read_bytes()
     assert _per_seed(out)["rc-c"] == _per_seed(local_run)["rc-c"]
+    _assert_same_runs(out, local_run, ["rc-c"], TINY["episodes"])
 
 
 def test_a_run_from_before_a_new_config_field_is_kept(local_run: Path, tmp_path: Path) -> None:
@@ -153,18 +195,6 @@ def test_a_failing_experiment_does_not_stop_the_others(tmp_path: Path) -> None:
     assert [e["id"] for e in data["experiments"]] == ["rc-c"]
     assert data["failed"][0]["id"] == "rc-b"
     assert "rc-b" in (tmp_path / "results.md").read_text()
-
-
-def test_ray_backend_matches_local(local_run: Path, tmp_path: Path) -> None:
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
-    try:
-        outcomes = reproduce(["rc-c", "switch2-b"], out=tmp_path, backend="ray", **TINY)
-    finally:
-        ray.shutdown()
-    assert [o.status for o in outcomes] == ["done", "done"]
-    assert _per_seed(tmp_path) == _per_seed(local_run)  # same seeds, same numbers
-    assert (tmp_path / "runs" / "rc-c" / "metrics_seed1.csv").exists()
 
 
 def test_bad_arguments() -> None:
@@ -226,27 +256,74 @@ def _children(pid: int) -> list[int]:
     return [int(c) for c in text.split()]
 
 
+# ``relnet`` with every preset checkpointing every 2 episodes. It patches at import, so the
+# spawned workers (which import this script again as ``__mp_main__``) run with it too.
+SMALL_CHECKPOINTS = """
+import sys
+
+from relnet_marl import experiments
+
+_preset = experiments.Experiment.config
+
+
+def config(self, seeds):
+    cfg = _preset(self, seeds)
+    cfg.run.checkpoint_every = 2
+    return cfg
+
+
+experiments.Experiment.config = config
+
+if __name__ == "__main__":
+    from relnet_marl.cli import main
+
+    sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -> None:
+    """A worker is killed after its run's first checkpoint: the run resumes from that
+    checkpoint (not from scratch) and ends with the uninterrupted run's metrics and weights."""
     if not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists():
         pytest.skip("needs /proc/PID/task/PID/children (Linux) to find the workers")
-    cmd = [sys.executable, "-m", "relnet_marl.cli", "reproduce", "rc-c", "switch2-b"]
-    cmd += ["--seeds", "2", "--episodes", str(TINY["episodes"]), "--out", str(tmp_path)]
+    script = tmp_path / "relnet_small_checkpoints.py"
+    script.write_text(SMALL_CHECKPOINTS)
+    out = tmp_path / "out"
+    cmd = [sys.executable, str(script), "reproduce", "rc-c", "switch2-b"]
+    cmd += ["--seeds", "2", "--episodes", str(TINY["episodes"]), "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    deadline, victim = time.monotonic() + 300, None
+    deadline, victim, interrupted = time.monotonic() + 300, None, []
     while victim is None and proc.poll() is None and time.monotonic() < deadline:
-        if list((tmp_path / "runs").glob("*/config.json")):  # a worker is training
+        # A checkpoint (episode >= 2) of a run not yet finished: kill a worker now.
+        interrupted = [
+            run.name
+            for run in (out / "runs").glob("*")
+            if (run / "checkpoint.pt").exists() and not (run / "summary.json").exists()
+        ]
+        if interrupted:
             for child in _children(proc.pid):
                 cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
                 if b"spawn_main" in cmdline and b"resource_tracker" not in cmdline:
                     victim = child
                     break
-        time.sleep(0.01)
-    assert victim is not None, "no worker process found while training"
+        time.sleep(0.005)
+    assert victim is not None, "no worker process found after a checkpoint"
     os.kill(victim, signal.SIGKILL)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert "worker process died; resuming from its checkpoint" in err
-    assert _per_seed(tmp_path) == _per_seed(local_run)  # nothing lost, nothing different
+    resumed = {
+        line.split(":")[0]: int(line.rsplit(" ", 1)[1].rstrip(")"))
+        for line in err.splitlines()
+        if "done (resumed from episode" in line
+    }
+    assert set(interrupted) <= set(resumed), err  # the resume path ran ...
+    assert all(episode > 0 for episode in resumed.values()), err
+    for exp_id in resumed:  # ... from the small checkpoints of the patched presets
+        config = json.loads((out / "runs" / exp_id / "config.json").read_text())
+        assert config["run"]["checkpoint_every"] == 2
+    assert _per_seed(out) == _per_seed(local_run)  # nothing lost, nothing different
+    _assert_same_runs(out, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
 
 
 def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_path: Path) -> None:
@@ -266,6 +343,26 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
         build_report(tmp_path)
 
 
+# The Ray tests come last and share one local Ray instance (starting one takes seconds);
+# it is shut down when this module's tests are done.
+@pytest.fixture(scope="module")
+def ray_session():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False)
+    yield ray
+    ray.shutdown()
+
+
+def test_ray_backend_matches_local(ray_session, local_run: Path, tmp_path: Path) -> None:
+    outcomes = reproduce(["rc-c", "switch2-b"], out=tmp_path, backend="ray", **TINY)
+    assert [o.status for o in outcomes] == ["done", "done"]
+    assert _per_seed(tmp_path) == _per_seed(local_run)  # same seeds, same numbers
+    # ... and the same training, episode for episode: every episode requested was run.
+    _assert_same_runs(tmp_path, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
+    results = json.loads((tmp_path / "results.json").read_text())["experiments"]
+    assert [e["episodes"] for e in results] == [TINY["episodes"]] * 2
+
+
 def _die_on_first_attempt(exp_id, seeds, episodes, files, marker):
     """A Ray task whose first worker dies abruptly, as a killed or crashed worker would."""
     from relnet_marl.reproduce import train_files
@@ -276,23 +373,21 @@ def _die_on_first_attempt(exp_id, seeds, episodes, files, marker):
     return train_files(exp_id, seeds, episodes, files)
 
 
-def test_ray_backend_retries_a_task_whose_worker_died(local_run: Path, tmp_path: Path) -> None:
-    ray = pytest.importorskip("ray")
+def test_ray_backend_retries_a_task_whose_worker_died(
+    ray_session, local_run: Path, tmp_path: Path
+) -> None:
     from relnet_marl.reproduce import _run_ray
 
     marker = tmp_path / "marker"
-    ray.init(num_cpus=1, include_dashboard=False)
-    try:
 
-        def task(exp_id, seeds, episodes, files):
-            return _die_on_first_attempt(exp_id, seeds, episodes, files, str(marker))
+    def task(exp_id, seeds, episodes, files):
+        return _die_on_first_attempt(exp_id, seeds, episodes, files, str(marker))
 
-        errors = _run_ray(
-            ["rc-c"], TINY["seeds"], TINY["episodes"], tmp_path / "runs", None, print, task
-        )
-    finally:
-        ray.shutdown()
+    errors = _run_ray(
+        ["rc-c"], TINY["seeds"], TINY["episodes"], tmp_path / "runs", None, print, task
+    )
     assert errors == {}
     assert marker.read_text() == "died once"
     build_report(tmp_path)
     assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]
+    _assert_same_runs(tmp_path, local_run, ["rc-c"], TINY["episodes"])
