@@ -1,8 +1,10 @@
 """Environment throughput: steps per second with random actions.
 
 Measures the PettingZoo ParallelEnvs (Switch with 2 and 4 agents, every
-ResourceGrid scenario) one joint step at a time, and the vectorised cores at
-batch 1, 64 and 1024 (env-steps/s = copies x steps per second). With
+ResourceGrid scenario) one joint step at a time, the vectorised cores at
+batch 1, 64 and 1024 (env-steps/s = copies x steps per second), and the trainer's
+adapter (``relnet_marl.adapter.ParallelVecEnv``, 10 copies in lock step) against
+stepping the same 10 env copies directly, on Switch, RC and (if installed) MPE. With
 ``--ma-gym-python PY`` (an interpreter of a separate virtualenv holding ma-gym
 and gym), ma-gym's own Switch4 is measured the same way for comparison.
 
@@ -60,6 +62,53 @@ def core_rate(core, batch: int, seconds: float) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def direct_rate(make, copies: int, seconds: float) -> float:
+    """Env-steps per second of ``copies`` ParallelEnvs stepped one after another by hand."""
+    envs = [make() for _ in range(copies)]
+    rng = np.random.default_rng(0)
+    for i, env in enumerate(envs):
+        env.reset(seed=i)
+    spaces = {a: envs[0].action_space(a).n for a in envs[0].possible_agents}
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        for i, env in enumerate(envs):
+            if not env.agents:
+                env.reset(seed=i)
+            env.step({a: int(rng.integers(spaces[a])) for a in env.agents})
+        steps += copies
+    return steps / (time.perf_counter() - start)
+
+
+def adapter_rate(make, copies: int, seconds: float) -> float:
+    """Env-steps per second of the same copies through the trainer's adapter."""
+    from relnet_marl.adapter import ParallelVecEnv
+
+    vec = ParallelVecEnv(make, copies)
+    rng = np.random.default_rng(0)
+    step, live = vec.reset(list(range(copies)))
+    steps, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        if not live.any():
+            step, live = vec.reset(list(range(copies)))
+        u = np.where(step.mask_SAK, rng.random(step.mask_SAK.shape), -1.0)
+        step, _, terminated, truncated = vec.step(u.argmax(2))
+        steps += int(live.any(axis=1).sum())
+        live &= ~terminated & ~truncated
+    return steps / (time.perf_counter() - start)
+
+
+def adapter_envs() -> list[tuple[str, object]]:
+    envs = [
+        ("switch n_agents=2", lambda: switch_v0.parallel_env(n_agents=2)),
+        ("resource_grid rc", lambda: resource_grid_v0.parallel_env(scenario="rc")),
+    ]
+    try:
+        from mpe2 import simple_spread_v4
+    except ImportError:
+        return envs
+    return [*envs, ("mpe2 simple_spread_v4", simple_spread_v4.parallel_env)]
+
+
 # ma-gym pins gym<=0.20, which no longer installs beside gymnasium: it is measured in its own
 # interpreter. Its package __init__ breaks on newer gym, so the Switch module is loaded directly.
 _MA_GYM_SNIPPET = """
@@ -111,6 +160,10 @@ def main() -> None:
         for batch in (1, 64, 1024):
             rate = core_rate(core, batch, args.seconds)
             rows.append({"env": label, "kind": "vector core", "batch": batch, "steps_per_s": rate})
+    for label, make in adapter_envs():
+        for kind, rate_of in (("10 envs", direct_rate), ("adapter", adapter_rate)):
+            rate = rate_of(make, 10, args.seconds)
+            rows.append({"env": label, "kind": kind, "batch": 10, "steps_per_s": rate})
     if args.ma_gym_python:
         reference = ma_gym_rate(args.ma_gym_python, args.seconds)
         rows.append(

@@ -48,3 +48,14 @@ def test_plugin_package_installs_and_is_used_by_name(tmp_path) -> None:
     assert summary["graph"] == "half_blue"
     assert summary["mixer"] == "weighted_vdn"
     assert summary["weights"] == {"red": 1.0, "blue": 1.5}
+    grid = tmp_path / "grid"
+    train = ["train", "--env", "narrow_grid", "--graph", "half_blue", "--seeds", "2"]
+    _run([*relnet, *train, "--out", str(grid), "--no-progress"], cwd=tmp_path, env=env)
+    summary = json.loads((grid / "summary.json").read_text())
+    assert (summary["env"], summary["episodes"]) == ("narrow_grid", 600)  # the entry's budget
+    solve = ["solve", "--env", "narrow_grid", "--graph", "half_blue", "--json"]
+    optimum = _run([*relnet, *solve], cwd=tmp_path, env=env)
+    (best,) = json.loads(optimum.stdout)["outcomes"]
+    assert {a: s["per_seed"] for a, s in summary["final"].items()} == {
+        a: [v, v] for a, v in best.items()
+    }

@@ -8,12 +8,16 @@ time: one per core.
 
 from __future__ import annotations
 
+import json
 import multiprocessing
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import pytest
 
 from relnet_envs.solver import solve
+from relnet_marl.cli import main
 from relnet_marl.config import TrainConfig
 from relnet_marl.envs import make_core
 from relnet_marl.graphs import resolve_graph
@@ -21,20 +25,23 @@ from relnet_marl.runner import Trainer
 
 pytestmark = pytest.mark.slow  # minutes: real populations to convergence
 
-RC = {"env.name": "resource_grid", "env.scenario": "rc", "run.seeds": "0,1,2,3,4"}
+RC = {"env.name": "resource_grid", "env.kwargs.scenario": "rc", "run.seeds": "0,1,2,3,4"}
 RC_EPISODES = 1200
-# Switch with every agent seeing all positions (ma-gym's v1) and target copies every 20
-# episodes: with own-position observations and the paper's 200-episode copies, red's
-# waiting for blue is learnt far more slowly than a test can afford.
-SWITCH = {"env.full_observable": True, "learner.target_every": 20, "run.seeds": "0,1,2,3"}
+# Switch's registry entry trains with every agent seeing all positions (ma-gym's v1) and
+# target copies every 20 episodes: with own-position observations and the paper's
+# 200-episode copies, red's waiting for blue is learnt far more slowly than a test can afford.
+SWITCH = {"run.seeds": "0,1,2,3"}
 SWITCH_EPISODES = 3000
 # Graph (c): red first is settled by ~2700 episodes, blue's exact timing behind it (3.9,
 # stepping into the cell red leaves; 3.8 is one step late) only by ~3500 (seeds 0-3).
 SWITCH_C_EPISODES = 6000
 
+# What a new user types, with nothing else: the env's defaults must be settings that work.
+CLI_DEFAULTS = ["--env", "switch", "--n-agents", "2", "--graph", "b", "--seeds", "3"]
+
 RUNS = {  # the long ones first, so both cores stay busy
     ("switch", "c"): {**SWITCH, "run.episodes": SWITCH_C_EPISODES, "reward.graph": "c"},
-    ("switch", "b"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "reward.graph": "b"},
+    ("switch", "b"): {"reward.graph": "b"},  # trained by CLI_DEFAULTS
     ("switch", "qmix"): {**SWITCH, "run.episodes": SWITCH_EPISODES, "mixer.name": "qmix_bounded"},
     ("rc", "b"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "b"},
     ("rc", "c"): {**RC, "run.episodes": RC_EPISODES, "reward.graph": "c"},
@@ -52,6 +59,12 @@ def _train(settings: dict) -> dict:
     return Trainer(_config(settings)).train()
 
 
+def _train_cli(argv: list[str]) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        assert main(["train", *argv, "--no-progress", "--out", tmp]) == 0
+        return json.loads((Path(tmp) / "summary.json").read_text())
+
+
 def _optimum(settings: dict) -> dict[str, float]:
     config = _config(settings)
     core = make_core(config.env)
@@ -65,7 +78,12 @@ def finals() -> dict[tuple[str, str], dict]:
     """The final greedy rewards of every run: ``{(world, graph): summary["final"]}``."""
     pool = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
     with pool:
-        futures = {key: pool.submit(_train, settings) for key, settings in RUNS.items()}
+        futures = {
+            key: pool.submit(_train_cli, CLI_DEFAULTS)
+            if key == ("switch", "b")
+            else pool.submit(_train, settings)
+            for key, settings in RUNS.items()
+        }
         return {key: future.result()["final"] for key, future in futures.items()}
 
 
@@ -89,7 +107,8 @@ def test_ravdn_on_rc_the_graph_decides_who_consumes(finals, graph: str, expected
 def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
     finals, graph: str, first: str, expected: dict
 ) -> None:
-    """Graph (b) makes blue cross first, (c) red, in every seed, as the solver's optimum says.
+    """Graph (b) makes blue cross first, (c) red, in every seed, as the solver's optimum says;
+    (b) trained from the CLI with nothing but the env, the graph and three seeds.
 
     The agent that crosses first gets 4.4 (6 steps, then the goal); the other one exactly
     the optimum's return: (b) red 3.8, (c) blue 3.9, which needs blue to step into each
@@ -97,9 +116,11 @@ def test_ravdn_on_switch_the_graph_decides_who_crosses_first(
     """
     assert _optimum(RUNS["switch", graph]) == expected
     final = finals["switch", graph]
-    assert final[first]["per_seed"] == pytest.approx([4.4] * 4), final
+    n = len(final[first]["per_seed"])
+    assert n == (3 if graph == "b" else 4)
+    assert final[first]["per_seed"] == pytest.approx([4.4] * n), final
     for agent, value in expected.items():
-        assert final[agent]["per_seed"] == pytest.approx([value] * 4), final
+        assert final[agent]["per_seed"] == pytest.approx([value] * n), final
 
 
 def test_qmix_on_switch_reaches_the_collective_optimum_in_every_seed(finals) -> None:

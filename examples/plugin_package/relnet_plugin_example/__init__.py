@@ -1,6 +1,6 @@
-"""A relnet plugin: a relational graph and a value mixer, registered by entry points.
+"""A relnet plugin: a relational graph, a value mixer and an env, registered by entry points.
 
-Nothing here is imported by relnet itself; installing this package makes both names
+Nothing here is imported by relnet itself; installing this package makes the names
 available to ``relnet train`` (see this package's ``pyproject.toml``).
 """
 
@@ -11,6 +11,8 @@ import math
 import torch
 from torch import nn
 
+from relnet_envs.resource_grid.env import ResourceGridEnv
+from relnet_marl.envs import EnvEntry
 from relnet_marl.graphs import RelationalGraph
 from relnet_marl.mixers import MixerSpec, TeamMixer
 
@@ -41,3 +43,20 @@ class WeightedVDN(TeamMixer):
     ) -> torch.Tensor:
         weight_S1A = nn.functional.softplus(self.v_SA).unsqueeze(1)
         return (torch.where(alive_SBA, q_SBA, 0.0) * weight_S1A).sum(-1, keepdim=True)
+
+
+# An env entry: a ResourceGrid layout of its own, with its measured budget. It reuses the
+# world's vectorised core, so it trains on the fast path and ``relnet solve`` can read it.
+NARROW_LAYOUT = ["R.r..", "##.##", "B.b.."]
+
+
+def _narrow(**kwargs: object) -> ResourceGridEnv:
+    return ResourceGridEnv(**{"layout": NARROW_LAYOUT, **kwargs})
+
+
+narrow_grid = EnvEntry(
+    make=_narrow,
+    core=lambda **kwargs: _narrow(**kwargs).core,
+    episodes=lambda kwargs: 600,  # measured: 4 seeds of 4 at the optimum from episode 250 on
+    test_episodes=1,  # deterministic
+)
