@@ -65,8 +65,12 @@ class MixerConfig:
 
 @dataclass
 class NetworkConfig:
-    hidden: tuple[int, ...] = (128, 128)
-    """Hidden layer widths of each agent's MLP (ReLU)."""
+    kind: str = "mlp"
+    """The agent network: ``mlp`` (the paper's) or ``gru`` (recurrent: encoder, GRU cell,
+    Q head; trained on whole episodes), or a plugin's."""
+    hidden: tuple[int, ...] | None = None
+    """Hidden layer widths of each agent's MLP (ReLU); for ``gru``, (encoder, GRU) widths;
+    unset: the network's own (``mlp`` 128, 128; ``gru`` 64, 64)."""
     shared: bool = False
     """One network for all agents, with a one-hot agent id appended to the observation."""
 
@@ -86,8 +90,9 @@ class LearnerConfig:
     says otherwise: 5e-4 for Switch with 3-4 agents and for RC-BC)."""
     gamma: float = 0.99
     """Discount factor of the TD target."""
-    grad_steps: int = 10
-    """Gradient steps after each training episode."""
+    grad_steps: int | None = None
+    """Gradient steps after each training episode; unset: the network's own (``mlp`` 10
+    batches of transitions; ``gru`` 1 batch of whole episodes)."""
     target_every: int | None = None
     """Copy the online networks into the target networks every this many episodes;
     unset: the env's measured interval (200 unless its entry says otherwise: 20 for Switch)."""
@@ -100,12 +105,15 @@ class LearnerConfig:
 
 
 UNSET_FALLBACKS: dict[str, Any] = {
+    "network.hidden": (128, 128),
+    "learner.grad_steps": 10,
     "learner.lr": 1e-3,
     "learner.target_every": 200,
     "exploration.anneal_fraction": 0.3,
 }
-"""What a measured setting left unset is where the env's registry entry says nothing
-(the paper's settings); ``relnet_marl.envs.resolve_config`` fills them in."""
+"""What a measured setting left unset is where neither the env's registry entry nor the
+network says otherwise (the paper's settings); ``relnet_marl.envs.resolve_config`` fills
+them in."""
 
 
 @dataclass
@@ -291,7 +299,10 @@ def validate(config: TrainConfig) -> None:
             rep.capacity > 0 and rep.batch_size > 0,
             "replay.capacity and replay.batch_size must be positive",
         ),
-        (lrn.grad_steps >= 0, f"learner.grad_steps must be >= 0, got {lrn.grad_steps}"),
+        (
+            lrn.grad_steps is not None and lrn.grad_steps >= 0,
+            f"learner.grad_steps must be >= 0, got {lrn.grad_steps}",
+        ),
         (
             lrn.target_every is not None and lrn.target_every > 0,
             f"learner.target_every must be positive, got {lrn.target_every}",
@@ -315,7 +326,10 @@ def validate(config: TrainConfig) -> None:
             config.env.max_steps is None or config.env.max_steps > 0,
             f"env.max_steps must be positive, got {config.env.max_steps}",
         ),
-        (all(h > 0 for h in config.network.hidden), "network.hidden widths must be positive"),
+        (
+            config.network.hidden is not None and all(h > 0 for h in config.network.hidden),
+            "network.hidden widths must be positive",
+        ),
     ]
     for ok, message in checks:
         if not ok:

@@ -287,8 +287,9 @@ def make_vec_env(config: EnvConfig, n_copies: int) -> VecEnv:
 
 
 def resolve_config(config: TrainConfig) -> TrainConfig:
-    """A copy with every setting left unset filled in from the env's registry entry:
-    its keyword arguments, budget, measured settings, then the trainer's fallbacks.
+    """A copy with every setting left unset filled in: from the env's registry entry (its
+    keyword arguments, budget, measured settings), the network's defaults, then the
+    trainer's fallbacks.
     ``Trainer`` trains (and ``config.json`` saves) the resolved config."""
     resolved = copy.deepcopy(config)
     entry = lookup(config.env.name)
@@ -298,7 +299,10 @@ def resolve_config(config: TrainConfig) -> TrainConfig:
     if resolved.run.test_episodes is None:
         resolved.run.test_episodes = entry.test_episodes
     measured = entry.settings(resolved.env.kwargs, resolved.run.episodes)
-    for key, value in {**UNSET_FALLBACKS, **measured}.items():
+    from relnet_marl.networks import NETWORKS
+
+    network = getattr(NETWORKS.get(resolved.network.kind), "defaults", {})
+    for key, value in {**UNSET_FALLBACKS, **network, **measured}.items():
         section, _, name = key.partition(".")
         if getattr(getattr(resolved, section), name) is None:
             resolved.set(key, value)

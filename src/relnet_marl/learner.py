@@ -18,33 +18,45 @@ from torch import nn
 
 from relnet_marl.aggregators import Aggregator
 from relnet_marl.config import UNSET_FALLBACKS, LearnerConfig
-from relnet_marl.networks import AgentNetworks
+from relnet_marl.networks import PopulationNetwork
 
 Batch = Mapping[str, torch.Tensor]
 """Replay fields, each ``(S, B, ...)``: ``obs`` (S,B,A,O), ``action`` (S,B,A), ``reward``
 (S,B,A), ``alive`` (S,B,A), ``next_obs``, ``next_alive``, ``next_mask`` (S,B,A,K),
 ``state`` (S,B,D), ``next_state``. ``alive`` means not finished before the step;
-``next_alive`` not finished after it (a time-limit truncation is not a finish)."""
+``next_alive`` not finished after it (a time-limit truncation is not a finish).
+For a recurrent network a batch is B whole episodes instead: ``obs`` (S,B,L,A,O),
+``mask`` (S,B,L,A,K), ``alive``, ``next_alive``, ``action``, ``reward`` (S,B,L,A),
+``state`` (S,B,L,D) with L = T + 1 (index t: before step t), and ``length`` (S,B)."""
 
 
-def chosen_q(net: AgentNetworks, obs_SBAO: torch.Tensor, action_SBA: torch.Tensor) -> torch.Tensor:
+def chosen_q(
+    net: PopulationNetwork, obs_SBAO: torch.Tensor, action_SBA: torch.Tensor
+) -> torch.Tensor:
     """``q_SBA``: each agent's Q-value of the action it took."""
     q_SABK = net(obs_SBAO.transpose(1, 2))
     return q_SABK.gather(3, action_SBA.transpose(1, 2).unsqueeze(3)).squeeze(3).transpose(1, 2)
 
 
-def allowed_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor) -> torch.Tensor:
+def allowed_q(
+    net: PopulationNetwork, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
+) -> torch.Tensor:
     """``q_SABK`` with the actions an agent may not take at ``-inf``."""
     return net(obs_SBAO.transpose(1, 2)).masked_fill(~mask_SBAK.transpose(1, 2), -torch.inf)
 
 
-def greedy_q(net: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor) -> torch.Tensor:
+def greedy_q(
+    net: PopulationNetwork, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
+) -> torch.Tensor:
     """``q_SBA``: each agent's highest Q-value over its allowed actions."""
     return allowed_q(net, obs_SBAO, mask_SBAK).amax(3).transpose(1, 2)
 
 
 def double_q(
-    net: AgentNetworks, target: AgentNetworks, obs_SBAO: torch.Tensor, mask_SBAK: torch.Tensor
+    net: PopulationNetwork,
+    target: PopulationNetwork,
+    obs_SBAO: torch.Tensor,
+    mask_SBAK: torch.Tensor,
 ) -> torch.Tensor:
     """``q_SBA``: the target network's Q-value of the online network's best allowed action."""
     best_SBA = allowed_q(net, obs_SBAO, mask_SBAK).argmax(3).transpose(1, 2)
@@ -54,14 +66,19 @@ def double_q(
 class Learner:
     """Online and target networks (agents and mixer) and their optimiser.
 
-    The agent networks' gradient is computed by hand (``AgentNetworks.backward``) into
-    one flat buffer; autograd only runs through the mixer and the loss, from the chosen
-    Q-values ``q_SBA`` on, so any ``nn.Module`` mixer keeps working unchanged. One fused
+    Any registered network trains through autograd into its flat buffer's gradient; the
+    MLP's hand-written backward is the fast path (autograd then runs only through the
+    mixer and the loss, from the chosen Q-values ``q_SBA`` on), so any ``nn.Module``
+    mixer keeps working unchanged. One fused
     ``torch.optim.Adam`` step then updates the flat agent parameters and the mixer's.
     """
 
     def __init__(
-        self, net: AgentNetworks, mixer: nn.Module, aggregator: Aggregator, config: LearnerConfig
+        self,
+        net: PopulationNetwork,
+        mixer: nn.Module,
+        aggregator: Aggregator,
+        config: LearnerConfig,
     ) -> None:
         self.net, self.mixer, self.aggregator, self.config = net, mixer, aggregator, config
         self.target_net = net.clone()
@@ -78,19 +95,21 @@ class Learner:
         self.frozen_agents: list[int] = []
         self._frozen: tuple[torch.Tensor, torch.Tensor] | None = None
 
-    def td_target(self, batch: Batch) -> torch.Tensor:
+    def td_target(self, batch: Batch, q_next_SBA: torch.Tensor | None = None) -> torch.Tensor:
         """``y_SBH = r_H + gamma * alive'_H * Q_tot^target(s', argmax)``: the one TD target.
 
         ``r_H`` is the aggregated (e.g. relational) reward reduced to the mixer's heads;
         agents finished after the step contribute neither Q-value nor bootstrap.
+        ``q_next_SBA``, each agent's target value of its next action, is computed here
+        from ``next_obs`` unless given (a recurrent network's, from its unroll).
         """
         with torch.no_grad():
             alive_next = batch["next_alive"]
-            if self.config.double_q:
+            if q_next_SBA is None and self.config.double_q:
                 q_next_SBA = double_q(
                     self.net, self.target_net, batch["next_obs"], batch["next_mask"]
                 )
-            else:
+            elif q_next_SBA is None:
                 q_next_SBA = greedy_q(self.target_net, batch["next_obs"], batch["next_mask"])
             q_next_SBA = torch.where(alive_next, q_next_SBA, 0.0)
             q_tot_next_SBH = self.target_mixer(q_next_SBA, alive_next, batch["next_state"])
@@ -106,14 +125,69 @@ class Learner:
 
     def loss(self, batch: Batch) -> torch.Tensor:
         """Each seed's mean squared TD error, ``loss_S``."""
+        if self.net.recurrent:
+            return self._sequence_loss(batch)
         return self._mixed_loss(chosen_q(self.net, batch["obs"], batch["action"]), batch)
 
-    def update(self, batch: Batch) -> torch.Tensor:
-        """One gradient step for every seed; returns the detached ``loss_S``.
+    def _sequence_loss(self, batch: Batch) -> torch.Tensor:
+        """``loss_S`` over B whole episodes: online and target networks unrolled from the
+        start of each episode, the TD error averaged over the steps the episode had."""
+        S, B, L, A = batch["alive"].shape
+        T = L - 1
+        obs_SABLO = batch["obs"].permute(0, 3, 1, 2, 4)
+        alive_SABL = batch["alive"].permute(0, 3, 1, 2)
+        q_SABLK = self.net.unroll(obs_SABLO, alive_SABL)
+        action_SABT1 = batch["action"][:, :, :T].permute(0, 3, 1, 2).unsqueeze(4)
+        q_SABT = q_SABLK[:, :, :, :T].gather(4, action_SABT1).squeeze(4)
+        valid_SN = (torch.arange(T) < batch["length"].unsqueeze(2)).view(S, B * T)
+        with torch.no_grad():
+            target_SABLK = self.target_net.unroll(obs_SABLO, alive_SABL)[:, :, :, 1:]
+            allowed_SABTK = batch["mask"][:, :, 1:].permute(0, 3, 1, 2, 4)
+            if self.config.double_q:
+                online_SABTK = q_SABLK[:, :, :, 1:].detach().masked_fill(~allowed_SABTK, -torch.inf)
+                best_SABT1 = online_SABTK.argmax(4, keepdim=True)
+                q_next_SABT = target_SABLK.gather(4, best_SABT1).squeeze(4)
+            else:
+                q_next_SABT = target_SABLK.masked_fill(~allowed_SABTK, -torch.inf).amax(4)
+            # Steps past an episode's end hold stale data: keep them finite (and out).
+            q_next_SNA = q_next_SABT.permute(0, 2, 3, 1).reshape(S, B * T, A)
+            q_next_SNA = torch.where(valid_SN.unsqueeze(2), q_next_SNA, 0.0)
+        steps = {
+            name: batch[name][:, :, :T].reshape(S, B * T, *batch[name].shape[3:])
+            for name in ("alive", "next_alive", "reward", "state")
+        }
+        steps["next_state"] = batch["state"][:, :, 1:].reshape(S, B * T, -1)
+        q_SNA = q_SABT.permute(0, 2, 3, 1).reshape(S, B * T, A)
+        q_tot_SNH = self.mixer(q_SNA, steps["alive"], steps["state"])
+        target_SNH = self.td_target(steps, q_next_SNA)
+        assert q_tot_SNH.shape == target_SNH.shape, (q_tot_SNH.shape, target_SNH.shape)
+        err_SN = torch.where(valid_SN, (q_tot_SNH - target_SNH).square().mean(2), 0.0)
+        return err_SN.sum(1) / valid_SN.sum(1).clamp(min=1)
 
-        The population loss is ``loss_S.sum()``: seed s's parameters get exactly the
-        gradient of its own ``loss_S[s]``.
-        """
+    def _gradients(self, batch: Batch) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``loss_S`` with the agent networks' gradient written into ``flat_P.grad``, and
+        the mixer's gradients: by the network's hand-written backward where it has one
+        (the MLP's fast path), otherwise by autograd through ``flat_P``."""
+        if self.net.fast_backward and not self.net.recurrent:
+            return self._fast_gradients(batch)
+        flat_P = self.net.flat_P
+        with torch.enable_grad():
+            flat_P.requires_grad_(True)
+            try:
+                loss_S = self.loss(batch)
+                grad_P, *mixer_grads = torch.autograd.grad(
+                    loss_S.sum(), [flat_P, *self.mixer_params], allow_unused=True
+                )
+            finally:
+                flat_P.requires_grad_(False)
+        flat_P.grad.copy_(grad_P)
+        zeros = [torch.zeros_like(p) for p in self.mixer_params]
+        mixer_grads = [z if g is None else g for g, z in zip(mixer_grads, zeros, strict=True)]
+        return loss_S.detach(), mixer_grads
+
+    def _fast_gradients(self, batch: Batch) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The MLP's gradients with autograd only from the chosen Q-values on (the mixer and
+        the loss), then the hand-written backward through the agent networks."""
         action_SAB1 = batch["action"].transpose(1, 2).unsqueeze(3)
         q_SABK, inputs = self.net.forward_with_inputs(batch["obs"].transpose(1, 2))
         q_SBA = q_SABK.gather(3, action_SAB1).squeeze(3).transpose(1, 2).requires_grad_()
@@ -124,6 +198,15 @@ class Learner:
             3, action_SAB1, dq_SBA.transpose(1, 2)[..., None]
         )
         self.net.backward(inputs, dq_SABK, self.net.flat_P.grad)
+        return loss_S.detach(), list(mixer_grads)
+
+    def update(self, batch: Batch) -> torch.Tensor:
+        """One gradient step for every seed; returns the detached ``loss_S``.
+
+        The population loss is ``loss_S.sum()``: seed s's parameters get exactly the
+        gradient of its own ``loss_S[s]``.
+        """
+        loss_S, mixer_grads = self._gradients(batch)
         if self.config.grad_clip is not None:
             self._clip_per_seed(mixer_grads, self.config.grad_clip)
         for p, g in zip(self.mixer_params, mixer_grads, strict=True):
@@ -132,7 +215,7 @@ class Learner:
         if self._frozen is not None:
             mask_P, snapshot_P = self._frozen
             torch.where(mask_P, snapshot_P, self.net.flat_P, out=self.net.flat_P)
-        return loss_S.detach()
+        return loss_S
 
     def _clip_per_seed(self, mixer_grads: list[torch.Tensor], max_norm: float) -> None:
         """Scale each seed's gradient (agent networks' and mixer's, in place) so that its

@@ -5,6 +5,11 @@ unless parameters are shared, an agent dimension A: a layer's weight has shape
 ``(S, A, in, out)`` and the layer is a single ``torch.baddbmm`` over the S*A stacks.
 So the cost of a forward pass barely depends on how many seeds or agents there are,
 which is what makes a population of 10 seeds nearly as cheap as one.
+
+Networks are registered in ``NETWORKS`` (``network.kind``; plugins: entry-point group
+``relnet_marl.networks``), constructor signature ``(spec: NetworkSpec) ->
+PopulationNetwork``. The learner trains any of them through autograd; the MLP's
+hand-written backward is its fast path (``fast_backward``), tested equal to autograd.
 """
 
 from __future__ import annotations
@@ -13,9 +18,14 @@ import copy
 import itertools
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 from torch import nn
+
+from relnet_marl.config import UNSET_FALLBACKS, NetworkConfig
+from relnet_marl.registry import Registry
 
 
 def stacked_uniform(
@@ -70,44 +80,63 @@ after a few hundred updates, then diverged) from the same seed in a population. 
 covers vector widths up to 512 bits."""
 
 
-class AgentNetworks(nn.Module):
-    """Q-value MLPs for S seeds x A agents: ``obs_SABO -> q_SABK``, with a hand-written backward.
+@dataclass(frozen=True)
+class NetworkSpec:
+    """Everything a network constructor may need about the population and the env."""
 
-    With ``shared=True`` all agents of a seed use one network (G = 1) and a one-hot
-    agent id is appended to each observation, so the agents can still act differently.
+    n_agents: int
+    obs_dim: int
+    n_actions: int
+    config: NetworkConfig
+    generators: Sequence[torch.Generator]
+    """One per seed, for initialising that seed's parameters."""
 
-    All parameters are views of one flat buffer ``flat_P`` (P parameters, padded),
-    so that the optimiser updates the whole population in one fused call over a single
-    tensor, and freezing or copying to a target network is one operation. The
-    parameters do not require grad: autograd's per-op bookkeeping costs more than the
-    arithmetic at these sizes, so ``backward`` computes the gradient by hand (the layers
-    are ``baddbmm`` + ReLU: a few ``bmm`` s) into a flat gradient laid out like ``flat_P``.
+    @property
+    def n_seeds(self) -> int:
+        return len(self.generators)
+
+
+NETWORKS: Registry = Registry("network", "relnet_marl.networks")
+
+
+class PopulationNetwork(nn.Module):
+    """Base of agent networks: S seeds x A agents (or one shared network per seed).
+
+    Subclasses build their layers from parameters whose leading dimension is S * G
+    (G = A, or 1 if shared; ``StackedLinear`` and ``stacked_param`` do this), then call
+    ``_flatten()``: every parameter becomes a view of one flat buffer ``flat_P``, so
+    the optimiser updates the population in one fused call, and freezing or copying to
+    a target network is one operation. ``params()`` gives views made now, which autograd
+    tracks while ``flat_P`` requires grad (the learner's autograd path).
+
+    Feed-forward networks implement ``forward(obs_SABO) -> q_SABK``; recurrent ones
+    (``recurrent = True``) ``step(obs_SABO, h_SABH) -> (q_SABK, h_SABH)`` and
+    ``unroll(obs_SABLO, alive_SABL) -> q_SABLK`` over whole episodes.
     """
 
-    def __init__(
-        self,
-        n_agents: int,
-        obs_dim: int,
-        n_actions: int,
-        hidden: Sequence[int],
-        generators: Sequence[torch.Generator],
-        shared: bool = False,
-    ) -> None:
+    recurrent = False
+    fast_backward = False
+    """True for a network with a hand-written ``forward_with_inputs`` / ``backward``."""
+    hidden_dim = 0
+    """Size of a recurrent network's per-agent hidden state."""
+
+    def __init__(self, spec: NetworkSpec) -> None:
         super().__init__()
-        self.n_seeds, self.n_agents, self.obs_dim = len(generators), n_agents, obs_dim
-        self.n_actions, self.shared = n_actions, shared
-        self.groups = 1 if shared else n_agents
-        widths = [obs_dim + (n_agents if shared else 0), *hidden, n_actions]
-        self.widths = tuple(widths)
-        self.layers = nn.ModuleList(
-            StackedLinear(self.groups, i, o, generators) for i, o in itertools.pairwise(widths)
-        )
-        self.register_buffer("agent_id_AA", torch.eye(n_agents), persistent=False)
-        self._flatten()
+        self.n_seeds, self.n_agents = spec.n_seeds, spec.n_agents
+        self.obs_dim, self.n_actions = spec.obs_dim, spec.n_actions
+        self.shared = spec.config.shared
+        self.groups = 1 if self.shared else self.n_agents
+        self.in_dim = self.obs_dim + (self.n_agents if self.shared else 0)
+        self.register_buffer("agent_id_AA", torch.eye(self.n_agents), persistent=False)
 
     def _flatten(self) -> None:
         """Move every parameter into one new flat buffer and make the parameters its views."""
         params = list(self.parameters())
+        for name, p in self.named_parameters():
+            assert p.shape[:2] == (self.n_seeds, self.groups), (name, tuple(p.shape))
+        # Computed on as (S * G, ...) stacks: one batched matmul over seeds and agents.
+        self._shapes = [(p.shape[0] * p.shape[1], *p.shape[2:]) for p in params]
+        self._names = [name for name, _ in self.named_parameters()]
         used = [p.detach().reshape(-1) for p in params]
         padding = torch.zeros(self.n_params - sum(u.numel() for u in used))
         self.flat_P = torch.cat([*used, padding])
@@ -117,25 +146,27 @@ class AgentNetworks(nn.Module):
         self._wb = self.views(self.flat_P)
 
     def views(self, flat_P: torch.Tensor) -> list[torch.Tensor]:
-        """``flat_P`` (or a gradient laid out like it) cut into per-layer tensors:
-        weight ``(S*G, in, out)``, bias ``(S*G, 1, out)``, alternating, in layer order."""
+        """``flat_P`` (or a gradient laid out like it) cut into the parameters, each as
+        ``(S * G, ...)``, in ``self.parameters()`` order."""
         assert flat_P.shape == (self.n_params,), (tuple(flat_P.shape), self.n_params)
-        SG, out, offset = self.n_seeds * self.groups, [], 0
-        for n_in, n_out in itertools.pairwise(self.widths):
-            for shape in ((SG, n_in, n_out), (SG, 1, n_out)):
-                size = math.prod(shape)
-                out.append(flat_P[offset : offset + size].view(shape))
-                offset += size
+        out, offset = [], 0
+        for shape in self._shapes:
+            size = math.prod(shape)
+            out.append(flat_P[offset : offset + size].view(shape))
+            offset += size
         return out
+
+    def params(self) -> list[torch.Tensor]:
+        """The parameters as fresh views of ``flat_P`` (tracked by autograd when it is)."""
+        return self.views(self.flat_P) if self.flat_P.requires_grad else self._wb
 
     @property
     def n_params(self) -> int:
         """The flat buffer's length: every parameter, padded to a multiple of ``_ALIGN``."""
-        SG = self.n_seeds * self.groups
-        used = sum(SG * (i + 1) * o for i, o in itertools.pairwise(self.widths))
+        used = sum(math.prod(shape) for shape in self._shapes)
         return -(-used // _ALIGN) * _ALIGN
 
-    def clone(self) -> AgentNetworks:
+    def clone(self) -> PopulationNetwork:
         """An independent copy with its own flat buffer (a plain deepcopy would clone each
         parameter separately and lose the flat layout)."""
         other = copy.deepcopy(self)
@@ -154,6 +185,59 @@ class AgentNetworks(nn.Module):
             return torch.cat([obs_SABO, ids_SABA], dim=3).view(S, A * B, n_obs + A)
         return obs_SABO.reshape(S * A, B, n_obs)
 
+    def agent_mask(self, agents: Sequence[int]) -> torch.Tensor:
+        """A bool mask over ``flat_P`` selecting the given agents' parameters.
+
+        Used to freeze agents; impossible with shared parameters, where every agent's
+        behaviour lives in the same weights.
+        """
+        if self.shared:
+            raise ValueError("freezing single agents needs per-agent networks (network.shared)")
+        select_A = torch.zeros(self.n_agents, dtype=torch.bool)
+        select_A[list(agents)] = True
+        mask_P = torch.zeros(self.n_params, dtype=torch.bool)
+        for view in self.views(mask_P):
+            view.view(self.n_seeds, self.n_agents, -1).copy_(select_A.view(1, -1, 1))
+        return mask_P
+
+
+def stacked_param(
+    groups: int, shape: Sequence[int], bound: float, generators: Sequence[torch.Generator]
+) -> nn.Parameter:
+    """A ``(S, groups, *shape)`` parameter, ``U(-bound, bound)`` from each seed's generator."""
+    return nn.Parameter(stacked_uniform((groups, *shape), bound, generators))
+
+
+class AgentNetworks(PopulationNetwork):
+    """Q-value MLPs for S seeds x A agents: ``obs_SABO -> q_SABK``, with a hand-written backward.
+
+    With ``shared=True`` all agents of a seed use one network (G = 1) and a one-hot
+    agent id is appended to each observation, so the agents can still act differently.
+    The parameters do not require grad: autograd's per-op bookkeeping costs more than the
+    arithmetic at these sizes, so ``backward`` computes the gradient by hand (the layers
+    are ``baddbmm`` + ReLU: a few ``bmm`` s) into a flat gradient laid out like ``flat_P``.
+    """
+
+    fast_backward = True
+
+    def __init__(
+        self,
+        n_agents: int,
+        obs_dim: int,
+        n_actions: int,
+        hidden: Sequence[int],
+        generators: Sequence[torch.Generator],
+        shared: bool = False,
+    ) -> None:
+        config = NetworkConfig(hidden=tuple(hidden), shared=shared)
+        super().__init__(NetworkSpec(n_agents, obs_dim, n_actions, config, generators))
+        widths = [self.in_dim, *hidden, n_actions]
+        self.widths = tuple(widths)
+        self.layers = nn.ModuleList(
+            StackedLinear(self.groups, i, o, generators) for i, o in itertools.pairwise(widths)
+        )
+        self._flatten()
+
     def forward(self, obs_SABO: torch.Tensor) -> torch.Tensor:
         q_SABK, _ = self.forward_with_inputs(obs_SABO)
         return q_SABK
@@ -164,12 +248,12 @@ class AgentNetworks(nn.Module):
         """``q_SABK`` and each layer's input (what ``backward`` needs)."""
         S, A, B, _ = obs_SABO.shape
         x = self._inputs(obs_SABO)
-        inputs, wb, last = [], self._wb, len(self.layers) - 1
+        inputs, wb, last = [], self.params(), len(self.layers) - 1
         for i in range(len(self.layers)):
             inputs.append(x)
             x = torch.baddbmm(wb[2 * i + 1], x, wb[2 * i])
             if i < last:
-                x = x.relu_()
+                x = x.relu() if self.flat_P.requires_grad else x.relu_()
         return x.view(S, A, B, self.n_actions), inputs
 
     def backward(
@@ -191,17 +275,102 @@ class AgentNetworks(nn.Module):
                 dx = torch.bmm(dy, wb[2 * i].transpose(1, 2))
                 dy = torch.ops.aten.threshold_backward(dx, x, 0.0)  # ReLU's own backward
 
-    def agent_mask(self, agents: Sequence[int]) -> torch.Tensor:
-        """A bool mask over ``flat_P`` selecting the given agents' parameters.
 
-        Used to freeze agents; impossible with shared parameters, where every agent's
-        behaviour lives in the same weights.
-        """
-        if self.shared:
-            raise ValueError("freezing single agents needs per-agent networks (network.shared)")
-        select_A = torch.zeros(self.n_agents, dtype=torch.bool)
-        select_A[list(agents)] = True
-        mask_P = torch.zeros(self.n_params, dtype=torch.bool)
-        for view in self.views(mask_P):
-            view.view(self.n_seeds, self.n_agents, -1).copy_(select_A.view(1, -1, 1))
-        return mask_P
+@NETWORKS("mlp")
+def mlp(spec: NetworkSpec) -> AgentNetworks:
+    """ReLU MLPs of widths ``network.hidden`` (the paper's agents)."""
+    c = spec.config
+    hidden = c.hidden or UNSET_FALLBACKS["network.hidden"]
+    return AgentNetworks(
+        spec.n_agents, spec.obs_dim, spec.n_actions, hidden, spec.generators, c.shared
+    )
+
+
+@NETWORKS("gru")
+class GRUAgents(PopulationNetwork):
+    """Recurrent agents (EPyMARL's default): a ReLU encoder, a GRU cell, a linear Q head.
+
+    ``network.hidden = (E, H)``: encoder width E, hidden state size H (one width: both).
+    The hidden state starts at zero each episode, is carried step to step, and is zeroed
+    for an agent that has finished: training's unroll runs the recurrence acting ran.
+    """
+
+    recurrent = True
+    defaults: ClassVar[dict[str, object]] = {
+        "network.hidden": (64, 64),
+        "learner.grad_steps": 1,
+    }
+    """One batch of 32 whole episodes per training episode (pymarl's schedule); widths 64
+    (pymarl's): 10 batches at 128 cost about 40x the MLP's update."""
+
+    def __init__(self, spec: NetworkSpec) -> None:
+        super().__init__(spec)
+        widths = spec.config.hidden or self.defaults["network.hidden"]
+        if len(widths) not in (1, 2):
+            raise ValueError(f"network.kind=gru takes hidden=(E, H) or (H,), got {widths}")
+        E, H = widths[0], widths[-1]
+        G, gens = self.groups, spec.generators
+        self.hidden_dim = H
+        self.encoder = StackedLinear(G, self.in_dim, E, gens)
+        bound = 1.0 / math.sqrt(H)  # torch.nn.GRUCell's initialisation
+        self.w_ih = stacked_param(G, (E, 3 * H), bound, gens)
+        self.b_ih = stacked_param(G, (1, 3 * H), bound, gens)
+        self.w_hh = stacked_param(G, (H, 3 * H), bound, gens)
+        self.b_hh = stacked_param(G, (1, 3 * H), bound, gens)
+        self.head = StackedLinear(G, H, spec.n_actions, gens)
+        self._flatten()
+
+    def initial_hidden(self, batch: int) -> torch.Tensor:
+        """``h_SABH`` at the start of an episode: zeros."""
+        return torch.zeros(self.n_seeds, self.n_agents, batch, self.hidden_dim)
+
+    def step(
+        self, obs_SABO: torch.Tensor, h_SABH: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step (acting): ``q_SABK`` and the next hidden state ``h_SABH``."""
+        S, A, B, _ = obs_SABO.shape
+        assert h_SABH.shape == (S, A, B, self.hidden_dim), tuple(h_SABH.shape)
+        p = self._ordered(self.params())
+        gates = self._input_gates(self._inputs(obs_SABO), p)
+        h = self._cell(gates, h_SABH.reshape(*gates[0].shape), p)
+        q = torch.baddbmm(p[7], h, p[6])
+        return q.view(S, A, B, self.n_actions), h.view(S, A, B, self.hidden_dim)
+
+    def unroll(self, obs_SABLO: torch.Tensor, alive_SABL: torch.Tensor) -> torch.Tensor:
+        """``q_SABLK`` over whole episodes from a zero hidden state; after step t the state
+        of an agent not alive at t + 1 is zeroed, as when acting. The input side of every
+        step is one batched matmul; only the recurrence runs step by step."""
+        S, A, B, L, n_obs = obs_SABLO.shape
+        p = self._ordered(self.params())
+        gates = self._input_gates(self._inputs(obs_SABLO.reshape(S, A, B * L, n_obs)), p)
+        SG, NL, H = gates[0].shape
+        N = NL // L
+        per_step = [g.view(SG, N, L, H).unbind(2) for g in gates]  # one unbind, not L slices
+        alive_GNL1 = alive_SABL.reshape(SG, N, L, 1)
+        h, hs = torch.zeros(SG, N, H), []
+        for t in range(L):
+            h = self._cell([g[t] for g in per_step], h, p)
+            hs.append(h)
+            if t + 1 < L:
+                h = h * alive_GNL1[:, :, t + 1]
+        q = torch.baddbmm(p[7], torch.stack(hs, dim=2).view(SG, NL, H), p[6])
+        return q.view(S, A, B, L, self.n_actions)
+
+    def _input_gates(self, x_GNI: torch.Tensor, p: list[torch.Tensor]) -> list[torch.Tensor]:
+        """The encoder, then the GRU's input side: ``[r, z, n]`` pre-activations."""
+        x = torch.baddbmm(p[1], x_GNI, p[0]).relu()
+        gi = torch.baddbmm(p[3], x, p[2])
+        return list(gi.view(*gi.shape[:2], 3, self.hidden_dim).unbind(2))
+
+    def _cell(self, gi: list[torch.Tensor], h: torch.Tensor, p: list[torch.Tensor]) -> torch.Tensor:
+        """``h' = (1 - z) n + z h`` (``torch.nn.GRUCell``'s equations)."""
+        gh_r, gh_z, gh_n = torch.baddbmm(p[5], h, p[4]).view(*h.shape[:2], 3, -1).unbind(2)
+        r, z = torch.sigmoid(gi[0] + gh_r), torch.sigmoid(gi[1] + gh_z)
+        n = torch.tanh(gi[2] + r * gh_n)
+        return (1.0 - z) * n + z * h
+
+    def _ordered(self, params: list[torch.Tensor]) -> list[torch.Tensor]:
+        """``params()`` (``self.parameters()`` order) as encoder, GRU, head."""
+        by_name = dict(zip(self._names, params, strict=True))
+        order = ["encoder.weight", "encoder.bias", "w_ih", "b_ih", "w_hh", "b_hh"]
+        return [by_name[n] for n in [*order, "head.weight", "head.bias"]]

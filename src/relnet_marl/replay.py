@@ -86,3 +86,64 @@ class Replay:
             store[:, :filled] = data[name]
         self.pos_S = state["pos_S"].clone()
         self.size_S = state["size_S"].clone()
+
+
+class EpisodeReplay:
+    """Whole episodes for S seeds (recurrent agents learn from sequences): fields
+    ``name -> (S, capacity, L, ...)`` and each stored episode's ``length``.
+
+    Every seed adds one episode per call, so all rings fill alike; what a seed samples
+    comes from its own uniforms, as in ``Replay``.
+    """
+
+    def __init__(self, n_seeds: int, capacity: int, fields: FieldSpec) -> None:
+        if capacity < 1:
+            raise ValueError(f"replay capacity must be positive, got {capacity}")
+        self.n_seeds, self.capacity = n_seeds, capacity
+        self.data = {
+            name: torch.zeros((n_seeds, capacity, *shape), dtype=dtype)
+            for name, (shape, dtype) in fields.items()
+        }
+        self.length_SC = torch.zeros(n_seeds, capacity, dtype=torch.long)
+        self.pos, self.size = 0, 0
+
+    def add(self, episode: Mapping[str, torch.Tensor], length_S: torch.Tensor) -> None:
+        """Store every seed's episode, fields ``(S, L, ...)``, of ``length_S`` steps."""
+        assert length_S.shape == (self.n_seeds,), (tuple(length_S.shape), self.n_seeds)
+        for name, store in self.data.items():
+            assert episode[name].shape == (self.n_seeds, *store.shape[2:]), name
+            store[:, self.pos] = episode[name]
+        self.length_SC[:, self.pos] = length_S
+        self.pos = (self.pos + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, u_SN: torch.Tensor) -> dict[str, torch.Tensor]:
+        """N episodes per seed, ``(S, N, L, ...)``, and their ``length`` ``(S, N)``."""
+        assert self.size > 0, "sampling from an empty replay memory"
+        idx_SN = torch.clamp((u_SN * self.size).long(), max=self.size - 1)
+        rows_S1 = torch.arange(self.n_seeds).unsqueeze(1)
+        batch = {name: store[rows_S1, idx_SN] for name, store in self.data.items()}
+        batch["length"] = self.length_SC[rows_S1, idx_SN]
+        return batch
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "pos": self.pos,
+            "size": self.size,
+            "length_SC": self.length_SC[:, : self.size].clone(),
+            "data": {name: store[:, : self.size].clone() for name, store in self.data.items()},
+        }
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        data = state["data"]
+        if set(data) != set(self.data):
+            raise ValueError(f"replay fields {sorted(data)} do not match {sorted(self.data)}")
+        size = int(state["size"])
+        for name, store in self.data.items():
+            if data[name].shape != (store.shape[0], size, *store.shape[2:]) or size > self.capacity:
+                raise ValueError(f"replay field {name!r} has shape {tuple(data[name].shape)}")
+            store.zero_()
+            store[:, :size] = data[name]
+        self.length_SC.zero_()
+        self.length_SC[:, :size] = state["length_SC"]
+        self.pos, self.size = int(state["pos"]), size

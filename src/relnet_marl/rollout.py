@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from relnet_marl.envs import VecEnv
-from relnet_marl.networks import AgentNetworks
+from relnet_marl.networks import PopulationNetwork
 
 
 @dataclass
@@ -48,6 +48,11 @@ class EpisodeBuffers:
             action=torch.zeros(S, T + 1, A, dtype=torch.long),
             reward=torch.zeros(S, T + 1, A),
         )
+
+    def episode(self) -> dict[str, torch.Tensor]:
+        """The whole episode, fields ``(S, T + 1, ...)`` (what a recurrent learner replays)."""
+        names = ("obs", "mask", "alive", "next_alive", "state", "action", "reward")
+        return {name: getattr(self, name) for name in names}
 
     def transitions(self) -> dict[str, torch.Tensor]:
         """Replay fields ``(S, T, ...)``; step t's transition is index t -> t + 1."""
@@ -88,7 +93,7 @@ def epsilon_greedy(
 class Collector:
     """Runs episodes of every seed's env copy with the seeds' current agent networks."""
 
-    def __init__(self, env: VecEnv, net: AgentNetworks, n_seeds: int) -> None:
+    def __init__(self, env: VecEnv, net: PopulationNetwork, n_seeds: int) -> None:
         self.env, self.net, self.n_seeds = env, net, n_seeds
         A = len(env.agents)
         self.buffers = EpisodeBuffers.allocate(
@@ -111,11 +116,13 @@ class Collector:
         number of steps before all its agents finished or time ran out.
         ``noise_STAK1`` None means greedy actions (a test episode). The loop works on
         numpy views of the buffers: no tensors are made per step but activations.
+        A recurrent network's hidden state starts at zero and is carried step to step.
         """
         env, T = self.env, self.env.max_steps
         obs, mask, alive, next_alive, gstate, action, reward = self._np
         step, live_SA = env.reset(reset_seeds_S)
         returns_SA = np.zeros(live_SA.shape)
+        h_SA1H = self.net.initial_hidden(1) if self.net.recurrent else None
         t = 0
         with torch.inference_mode():
             while True:
@@ -123,7 +130,12 @@ class Collector:
                 alive[:, t] = live_SA
                 if t == T or not live_SA.any():
                     break
-                q_SAK = self.net(self.buffers.obs[:, t].unsqueeze(2))[:, :, 0].numpy()
+                obs_SA1O = self.buffers.obs[:, t].unsqueeze(2)
+                if h_SA1H is None:
+                    q_SAK = self.net(obs_SA1O)[:, :, 0].numpy()
+                else:
+                    q_SA1K, h_SA1H = self.net.step(obs_SA1O, h_SA1H)
+                    q_SAK = q_SA1K[:, :, 0].numpy()
                 u_SAK1 = None if noise_STAK1 is None else noise_STAK1[:, t]
                 action_SA = epsilon_greedy(q_SAK, mask[:, t], u_SAK1, epsilon, greedy_agents)
                 action[:, t] = action_SA
@@ -132,6 +144,8 @@ class Collector:
                 returns_SA += reward_SA
                 next_alive[:, t] = live_SA & ~terminated_SA
                 live_SA = live_SA & ~terminated_SA & ~truncated_SA
+                if h_SA1H is not None:  # a finished agent's memory is zeroed, as in training
+                    h_SA1H = h_SA1H * torch.from_numpy(live_SA)[:, :, None, None]
                 t += 1
         length_S = torch.from_numpy(alive[:, :t].any(axis=2).sum(axis=1))
         return returns_SA, length_S

@@ -27,8 +27,8 @@ from relnet_marl.envs import make_vec_env, resolve_config
 from relnet_marl.graphs import RelationalGraph, resolve_graph, self_loops
 from relnet_marl.learner import Learner
 from relnet_marl.mixers import MIXERS, MixerSpec
-from relnet_marl.networks import AgentNetworks
-from relnet_marl.replay import Replay
+from relnet_marl.networks import NETWORKS, NetworkSpec
+from relnet_marl.replay import EpisodeReplay, Replay
 from relnet_marl.rollout import Collector
 from relnet_marl.rundir import RunWriter, clear_run, has_checkpoint, read_run
 from relnet_marl.stats import mean_ci95
@@ -117,17 +117,13 @@ class Trainer:
 
         env, A = self.env, len(self.agents)
         init = seed_generators(self.seeds, _INIT)
-        net = AgentNetworks(
-            A, env.obs_dim, env.n_actions, config.network.hidden, init, config.network.shared
-        )
+        net_spec = NetworkSpec(A, env.obs_dim, env.n_actions, config.network, init)
+        net = NETWORKS.get(config.network.kind)(net_spec)
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, env.state_dim, config.mixer, init))
         aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
         self.learner = Learner(net, mixer, aggregator, config.learner)
         self.collector = Collector(env, net, S)
-        fields = self.collector.buffers.transitions()
-        self.replay = Replay(
-            S, config.replay.capacity, {k: (tuple(v.shape[2:]), v.dtype) for k, v in fields.items()}
-        )
+        self.replay = self._replay()
         self._explore_rngs = _streams(self.seeds, _EXPLORE)
         self._env_rngs = _streams(self.seeds, _ENV)
         self._test_rngs = _streams(self.seeds, _TEST)
@@ -137,6 +133,16 @@ class Trainer:
         """Seeds whose loss became NaN or infinite, with why; the others go on."""
         self.metrics_bytes: list[int] | None = None
         """Length of each seed's metrics file at the checkpoint this trainer resumed from."""
+
+    def _replay(self) -> Replay | EpisodeReplay:
+        """Transitions for feed-forward agents; whole episodes (as many as the capacity's
+        transitions fill) for recurrent ones, which learn from sequences."""
+        buffers, capacity, S = self.collector.buffers, self.config.replay.capacity, len(self.seeds)
+        if self.learner.net.recurrent:
+            fields = {k: (tuple(v.shape[1:]), v.dtype) for k, v in buffers.episode().items()}
+            return EpisodeReplay(S, max(1, capacity // self.env.max_steps), fields)
+        fields = {k: (tuple(v.shape[2:]), v.dtype) for k, v in buffers.transitions().items()}
+        return Replay(S, capacity, fields)
 
     def epsilon(self, episode: int) -> float:
         """The linear schedule: ``eps_start`` to ``eps_end`` over the annealing episodes
@@ -190,7 +196,9 @@ class Trainer:
             returns_SA, length_S = self.collector.rollout(
                 _reset_seeds(self._env_rngs), eps, noise_STAK1, self._greedy_agents()
             )
-            self.replay.add(self.collector.buffers.transitions(), length_S)
+            buffers = self.collector.buffers
+            recurrent = self.learner.net.recurrent
+            self.replay.add(buffers.episode() if recurrent else buffers.transitions(), length_S)
             for u_SN in picks_GSN:
                 loss_S += self.learner.update(self.replay.sample(u_SN))
         self._check_finite(loss_S)
