@@ -41,6 +41,7 @@ def test_plugin_package_installs_and_is_used_by_name(tmp_path) -> None:
     assert "half_blue  red=1, blue=1.5" in listed
     out = tmp_path / "run"
     train = ["train", "--graph", "half_blue", "--mixer", "weighted_vdn", "--episodes", "3"]
+    train += ["--set", "network.kind=dueling"]
     _run(
         [*relnet, *train, "--seeds", "2", "--out", str(out), "--no-progress"], cwd=tmp_path, env=env
     )
@@ -48,6 +49,7 @@ def test_plugin_package_installs_and_is_used_by_name(tmp_path) -> None:
     assert summary["graph"] == "half_blue"
     assert summary["mixer"] == "weighted_vdn"
     assert summary["weights"] == {"red": 1.0, "blue": 1.5}
+    assert json.loads((out / "config.json").read_text())["network"]["kind"] == "dueling"
     grid = tmp_path / "grid"
     train = ["train", "--env", "narrow_grid", "--graph", "half_blue", "--seeds", "2"]
     _run([*relnet, *train, "--out", str(grid), "--no-progress"], cwd=tmp_path, env=env)

@@ -63,8 +63,16 @@ def _assert_same_run(a: Path, b: Path) -> None:
         assert torch.equal(value, _final_params(b)[key]), key
 
 
-def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(tmp_path, capsys) -> None:
-    args = [*TRAIN, "--episodes", "150", "--set", "run.checkpoint_every=20"]
+@pytest.mark.parametrize(
+    ("kind", "episodes", "every"), [("mlp", 150, 20), ("gru", 60, 10)], ids=["mlp", "gru"]
+)
+def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(
+    tmp_path, capsys, kind: str, episodes: int, every: int
+) -> None:
+    """Killed somewhere after its first checkpoint, resumed: the uninterrupted run's
+    metrics, summary and weights (for GRU agents: their episode replay too)."""
+    args = [*TRAIN, "--episodes", str(episodes), "--set", f"run.checkpoint_every={every}"]
+    args += ["--set", f"network.kind={kind}"]
     reference = tmp_path / "reference"
     assert main([*args, "--out", str(reference)]) == 0
 
@@ -83,7 +91,7 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(tmp_path, 
     assert proc.wait() == -signal.SIGKILL, "the run finished before it could be killed"
     assert not (killed / "summary.json").exists()
     episode = torch.load(killed / "checkpoint.pt", weights_only=True)["episode"]
-    assert 20 <= episode < 150
+    assert every <= episode < episodes
 
     capsys.readouterr()
     assert main([*args, "--out", str(killed), "--resume"]) == 0

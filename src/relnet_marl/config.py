@@ -373,6 +373,7 @@ def describe_keys() -> str:
         for f in dataclasses.fields(sub):
             value = getattr(sub, f.name)
             shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+            shown = "(unset)" if value is None else shown
             lines.append(f"  {section}.{f.name} = {shown}\n      {docs.get(f.name, '')}")
     return "\n".join(lines)
 

@@ -1,4 +1,5 @@
-"""A relnet plugin: a relational graph, a value mixer and an env, registered by entry points.
+"""A relnet plugin: a relational graph, a value mixer, an agent network and an env, all
+registered by entry points.
 
 Nothing here is imported by relnet itself; installing this package makes the names
 available to ``relnet train`` (see this package's ``pyproject.toml``).
@@ -15,6 +16,7 @@ from relnet_envs.resource_grid.env import ResourceGridEnv
 from relnet_marl.envs import EnvEntry
 from relnet_marl.graphs import RelationalGraph
 from relnet_marl.mixers import MixerSpec, TeamMixer
+from relnet_marl.networks import NetworkSpec, PopulationNetwork, StackedLinear
 
 
 def half_blue() -> RelationalGraph:
@@ -60,3 +62,28 @@ narrow_grid = EnvEntry(
     episodes=lambda kwargs: 600,  # measured: 4 seeds of 4 at the optimum from episode 250 on
     test_episodes=1,  # deterministic
 )
+
+
+class DuelingMLP(PopulationNetwork):
+    """A dueling head (Wang et al. 2016): ``Q = V(x) + A(x) - mean_k A(x)_k`` over a ReLU trunk.
+
+    Built from stacked layers (a leading seed and agent dimension), so relnet batches
+    the whole population; it has no hand-written backward, so it trains through autograd.
+    """
+
+    def __init__(self, spec: NetworkSpec) -> None:
+        super().__init__(spec)
+        width, gens = (spec.config.hidden or (64,))[0], spec.generators
+        self.trunk = StackedLinear(self.groups, self.in_dim, width, gens)
+        self.value = StackedLinear(self.groups, width, 1, gens)
+        self.advantage = StackedLinear(self.groups, width, spec.n_actions, gens)
+        self._flatten()
+
+    def forward(self, obs_SABO: torch.Tensor) -> torch.Tensor:
+        S, A, B, _ = obs_SABO.shape
+        by_name = dict(zip(self._names, self.params(), strict=True))
+        x = torch.baddbmm(by_name["trunk.bias"], self._inputs(obs_SABO), by_name["trunk.weight"])
+        x = x.relu()
+        v = torch.baddbmm(by_name["value.bias"], x, by_name["value.weight"])
+        adv = torch.baddbmm(by_name["advantage.bias"], x, by_name["advantage.weight"])
+        return (v + adv - adv.mean(dim=2, keepdim=True)).view(S, A, B, self.n_actions)
