@@ -23,7 +23,7 @@ import importlib
 import inspect
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -43,9 +43,9 @@ class EnvError(ValueError):
     """An env that cannot be built or stepped; the message names the env and the problem."""
 
 
-@dataclass(frozen=True)
-class VecStep:
-    """What a ``VecEnv`` shows the agents of its ``S`` copies after a reset or a step."""
+class VecStep(NamedTuple):
+    """What a ``VecEnv`` shows the agents of its ``S`` copies after a reset or a step
+    (a named tuple: made every step, so it must be cheap)."""
 
     obs_SAO: np.ndarray
     """Observations (float32), flattened and zero-padded to ``obs_dim``."""
