@@ -165,3 +165,21 @@ def test_train_from_an_experiment_preset() -> None:
     )
     assert config.run.freeze == ("yellow@1000",)
     assert (config.run.episodes, config.learner.lr, config.env.kwargs["n_agents"]) == (7, 0.01, 4)
+
+
+@pytest.mark.parametrize(
+    ("text", "seeds"),
+    [("3", "0,1,2"), ("7,", "7"), ("10-12", "10,11,12"), ("0,5-7", "0,5,6,7"), ("4,2", "4,2")],
+)
+def test_seeds_name_a_count_a_seed_a_list_or_ranges(text: str, seeds: str) -> None:
+    from relnet_marl.cli import _seeds
+
+    assert _seeds(text) == seeds
+
+
+@pytest.mark.parametrize("text", ["0", "-1", "a", "5-3", ",", "1-"])
+def test_bad_seeds_are_one_line(capsys, tmp_path, text: str) -> None:
+    assert main(["train", "--seeds", text, "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("relnet: error: --seeds")
+    assert "\n" not in err

@@ -51,12 +51,26 @@ TRAIN_FLAGS = {
 
 
 def _seeds(text: str) -> str:
-    """``N`` means seeds 0..N-1; a comma list names the seeds."""
-    if "," in text:
-        return text
-    if not text.isdigit() or int(text) < 1:
-        raise UsageError(f"--seeds: expected a positive count or a comma list, got {text!r}")
-    return ",".join(str(s) for s in range(int(text)))
+    """``N`` means seeds 0..N-1; otherwise a comma list of seeds and ``A-B`` ranges
+    (inclusive): ``7,`` is seed 7 alone, ``10-19`` ten seeds, ``0,5-7`` four."""
+    text = text.strip()
+    if text.isdigit():
+        if int(text) < 1:
+            raise UsageError(f"--seeds: expected a positive count, got {text!r}")
+        return ",".join(str(s) for s in range(int(text)))
+    seeds: list[int] = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        first, dash, last = part.partition("-")
+        if not first.isdigit() or (dash and not last.isdigit()):
+            raise UsageError(
+                f"--seeds: expected a count, a comma list or ranges like 10-19, got {text!r}"
+            )
+        if dash and int(last) < int(first):
+            raise UsageError(f"--seeds: empty range {part!r}")
+        seeds += range(int(first), int(last if dash else first) + 1)
+    if not seeds:
+        raise UsageError(f"--seeds: no seeds in {text!r}")
+    return ",".join(map(str, seeds))
 
 
 def _build_parser() -> argparse.ArgumentParser:
@@ -84,7 +98,9 @@ def _build_parser() -> argparse.ArgumentParser:
         metavar="ID",
         help="start from a paper experiment's preset (see `relnet reproduce --list`)",
     )
-    train.add_argument("--seeds", help="N (seeds 0..N-1) or a comma list of seeds")
+    train.add_argument(
+        "--seeds", help="N (seeds 0..N-1), or a comma list of seeds and ranges: 7, / 10-19 / 0,5-7"
+    )
     train.add_argument(
         "--freeze",
         action="append",
