@@ -129,9 +129,10 @@ def test_console_script_runs() -> None:
     )
 
 
-def test_eval_renders_a_gif_of_the_greedy_episode(capsys, tmp_path) -> None:
+@pytest.mark.parametrize("kind", ["mlp", "gru"])
+def test_eval_renders_a_gif_of_the_greedy_episode(capsys, tmp_path, kind: str) -> None:
     out = tmp_path / "run"
-    assert main(["train", "--out", str(out), *SMALL]) == 0
+    assert main(["train", "--out", str(out), *SMALL, "--set", f"network.kind={kind}"]) == 0
     gif = tmp_path / "episode.gif"
     assert main(["eval", str(out), "--render", str(gif)]) == 0
     data = gif.read_bytes()

@@ -26,16 +26,24 @@ def greedy_frames(trainer: Trainer, seed_index: int = 0) -> list[np.ndarray]:
     one = ParallelVecEnv(lambda: env, 1, trainer.config.env.name, trainer.env.max_steps)
     step, live_1A = one.reset([0])
     frames = [env.render()]
+    net = trainer.learner.net
+    h_SA1H = net.initial_hidden(1) if net.recurrent else None
     for _ in range(one.max_steps):
         if not live_1A.any():
             break
         obs_SA1O = torch.from_numpy(step.obs_SAO).expand(len(trainer.seeds), -1, -1).unsqueeze(2)
         with torch.inference_mode():
-            q_1AK = trainer.learner.net(obs_SA1O)[seed_index : seed_index + 1, :, 0].numpy()
+            if h_SA1H is None:
+                q_SA1K = net(obs_SA1O)
+            else:
+                q_SA1K, h_SA1H = net.step(obs_SA1O, h_SA1H)
+        q_1AK = q_SA1K[seed_index : seed_index + 1, :, 0].numpy()
         step, _, terminated_1A, truncated_1A = one.step(
             epsilon_greedy(q_1AK, step.mask_SAK, None, 0.0)
         )
         live_1A &= ~terminated_1A & ~truncated_1A
+        if h_SA1H is not None:  # a finished agent's memory is zeroed, as in training
+            h_SA1H = h_SA1H * torch.from_numpy(live_1A)[:, :, None, None]
         frames.append(env.render())
     return frames
 
