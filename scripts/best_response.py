@@ -97,6 +97,12 @@ def main(argv: list[str]) -> int:
     except ValueError as exc:  # not a run directory, or unreadable files: one line
         print(f"best_response: {exc}", file=sys.stderr)
         return 2
+    if trainer.learner.net.recurrent:
+        print(
+            "best_response: a recurrent policy depends on its history, not on the state",
+            file=sys.stderr,
+        )
+        return 2
     if trainer.config.env.kwargs.get("clock"):
         print("best_response: a run with the clock has time-dependent policies", file=sys.stderr)
         return 2
