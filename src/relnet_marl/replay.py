@@ -15,17 +15,22 @@ import torch
 FieldSpec = Mapping[str, tuple[tuple[int, ...], torch.dtype]]
 
 
+def _allocate(n_seeds: int, capacity: int, fields: FieldSpec) -> dict[str, torch.Tensor]:
+    """Zeroed ``(S, capacity, *shape)`` storage for every field."""
+    if capacity < 1:
+        raise ValueError(f"replay capacity must be positive, got {capacity}")
+    return {
+        name: torch.zeros((n_seeds, capacity, *shape), dtype=dtype)
+        for name, (shape, dtype) in fields.items()
+    }
+
+
 class Replay:
     """Ring memories for S seeds; fields ``name -> (S, capacity, *shape)`` tensors."""
 
     def __init__(self, n_seeds: int, capacity: int, fields: FieldSpec) -> None:
-        if capacity < 1:
-            raise ValueError(f"replay capacity must be positive, got {capacity}")
         self.n_seeds, self.capacity = n_seeds, capacity
-        self.data = {
-            name: torch.zeros((n_seeds, capacity, *shape), dtype=dtype)
-            for name, (shape, dtype) in fields.items()
-        }
+        self.data = _allocate(n_seeds, capacity, fields)
         self.pos_S = torch.zeros(n_seeds, dtype=torch.long)
         self.size_S = torch.zeros(n_seeds, dtype=torch.long)
         self._row_S1 = torch.arange(n_seeds).unsqueeze(1) * capacity
@@ -97,13 +102,8 @@ class EpisodeReplay:
     """
 
     def __init__(self, n_seeds: int, capacity: int, fields: FieldSpec) -> None:
-        if capacity < 1:
-            raise ValueError(f"replay capacity must be positive, got {capacity}")
         self.n_seeds, self.capacity = n_seeds, capacity
-        self.data = {
-            name: torch.zeros((n_seeds, capacity, *shape), dtype=dtype)
-            for name, (shape, dtype) in fields.items()
-        }
+        self.data = _allocate(n_seeds, capacity, fields)
         self.length_SC = torch.zeros(n_seeds, capacity, dtype=torch.long)
         self.pos, self.size = 0, 0
 
