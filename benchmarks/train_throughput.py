@@ -6,6 +6,8 @@ of batch 32 per episode, gamma 0.99), the first ``--episodes`` episodes from scr
 under the same epsilon schedule (1.0 -> 0.05 over 30% of those episodes).
 
 * population: ``relnet_marl.runner.Trainer`` with ``--seeds`` seeds as one population;
+* autograd: the same population trained through autograd instead of the MLP's
+  hand-written backward (the path every other registered network takes);
 * baseline: each seed its own loop, one ``nn.Sequential`` per agent (with its target
   copy), one ``torch.optim.Adam`` per seed, a numpy replay ring, the env's vectorised
   core with batch 1 -- what a careful person writes without batching. Its cost per
@@ -104,9 +106,12 @@ def matmul_peak(rows: int, width: int = 128, repeats: int = 7) -> float:
     return 2 * rows * width * width / best / 1e9
 
 
-def run_population(config: TrainConfig) -> Timing:
-    """The project's trainer, timed around its rollout (the rest of an episode is update)."""
+def run_population(config: TrainConfig, fast_backward: bool = True) -> Timing:
+    """The project's trainer, timed around its rollout (the rest of an episode is update).
+    ``fast_backward=False`` trains the same MLP through autograd (every other network's
+    path), to show what the hand-written backward buys."""
     trainer = Trainer(config)
+    trainer.learner.net.fast_backward = fast_backward
     rollout_s, steps = 0.0, 0
     inner = trainer.collector.rollout
 
@@ -278,12 +283,13 @@ def main() -> None:
         agents = len(make_core(config.env).agents)
         peak = matmul_peak(args.seeds * agents * config.replay.batch_size)
         population = run_population(config).row()
+        autograd = run_population(config, fast_backward=False).row()
         baseline = run_baseline(config, args.baseline_seeds).row()
-        for row in (population, baseline):
+        for row in (population, autograd, baseline):
             row["peak_gflops"] = peak
             row["update_fraction_of_peak"] = row["update_gflops"] / peak
         population["speedup"] = population["seed_episodes_per_s"] / baseline["seed_episodes_per_s"]
-        results[name] = {"population": population, "baseline": baseline}
+        results[name] = {"population": population, "autograd": autograd, "baseline": baseline}
     machine = {
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
