@@ -8,11 +8,14 @@ program with one line on stderr naming the problem and exit status 2 (no traceba
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
+
+import numpy as np
 
 from relnet_marl.config import (
     ConfigError,
@@ -47,6 +50,10 @@ TRAIN_FLAGS = {
     "--aggregator": ("reward.aggregator", "reward aggregator: relational or sum"),
     "--mixer": ("mixer.name", "value mixer: vdn, qmix, qmix_bounded or none"),
     "--episodes": ("run.episodes", "training episodes per seed (default: the env's budget)"),
+    "--workers": (
+        "run.workers",
+        "worker processes to split the seeds over (default 1; every seed's numbers are the same)",
+    ),
 }
 
 
@@ -212,6 +219,22 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
 
     config, out = _train_config(args), Path(args.out)
+    if config.run.workers > 1:
+        from relnet_marl.workers import train_split
+
+        if args.resume and (out / "summary.json").exists():
+            print(f"{args.out} is finished; its final greedy rewards:", file=sys.stderr)
+            print(_format_final(json.loads((out / "summary.json").read_text())))
+            return
+        print(
+            f"training {config.mixer.name} on {config.env.name}, seeds {list(config.run.seeds)}"
+            f" over {config.run.workers} worker processes -> {args.out}",
+            file=sys.stderr,
+        )
+        log = functools.partial(print, file=sys.stderr)
+        summary = train_split(config, out, resume=args.resume, log=log)
+        print(_format_final(summary))
+        return
     if args.resume:
         trainer, resumed = Trainer.open(config, out)
         if resumed and (out / "summary.json").exists() and trainer.episode == trainer.episodes:
@@ -239,13 +262,18 @@ def _cmd_eval(args: argparse.Namespace) -> None:
 
     if args.episodes < 1:
         raise UsageError(f"--episodes must be positive, got {args.episodes}")
-    trainer = Trainer.from_run(args.run_dir)
-    returns_ESA = trainer.evaluate(args.episodes)
+    from relnet_marl.workers import part_dirs
+
+    runs = part_dirs(Path(args.run_dir)) or [Path(args.run_dir)]
+    trainers = [Trainer.from_run(run) for run in runs]
+    trainer = trainers[0]
+    seeds = [seed for t in trainers for seed in t.seeds]
+    returns_ESA = np.concatenate([t.evaluate(args.episodes) for t in trainers], axis=1)
     per_episode = f", ±95% CI over its {args.episodes} episodes" if args.episodes > 1 else ""
     print(f"greedy returns per seed (mean{per_episode})", file=sys.stderr)
     width = max(8, *(len(a) for a in trainer.agents)) + (8 if args.episodes > 1 else 0)
     print(f"{'seed':>6} " + " ".join(f"{a:>{width}}" for a in trainer.agents))
-    for s, seed in enumerate(trainer.seeds):
+    for s, seed in enumerate(seeds):
         cells = [mean_ci95(returns_ESA[:, s, i].tolist()) for i in range(len(trainer.agents))]
         text = [f"{m:.2f}" + (f" ±{h:.2f}" if args.episodes > 1 else "") for m, h in cells]
         print(f"{seed:>6} " + " ".join(f"{t:>{width}}" for t in text))

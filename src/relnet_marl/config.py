@@ -150,6 +150,9 @@ class RunConfig:
     """Write the checkpoint every this many episodes (and at the end)."""
     freeze: tuple[str, ...] = ()
     """``agent@episode`` entries: stop updating that agent's network after that episode."""
+    workers: int = 1
+    """Worker processes the population is split over (``relnet train --workers N``): seeds
+    are independent, so every seed's numbers are the same whatever the split."""
     threads: int = 1
     """torch CPU threads. One is fastest here: the matrices are small, and more threads
     add synchronisation (measured 7x slower with two on a 2-core machine)."""

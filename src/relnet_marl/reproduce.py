@@ -25,10 +25,7 @@ import shutil
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 
 from relnet_marl.config import ConfigError, TrainConfig
@@ -37,9 +34,9 @@ from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.rundir import write_atomic
 from relnet_marl.runner import Trainer, config_graph
+from relnet_marl.workers import MAX_RETRIES, run_jobs
 
 BACKENDS = ("local", "ray")
-MAX_RETRIES = 3
 
 
 @dataclass(frozen=True)
@@ -121,35 +118,15 @@ def _write_files(run_dir: Path, files: dict[str, bytes]) -> None:
 
 
 def _run_local(todo, seeds, episodes, runs: Path, workers: int, log) -> dict[str, str]:
-    errors: dict[str, str] = {}
-    retries = dict.fromkeys(todo, 0)
-    while todo:
-        # A worker that dies breaks its whole pool: every experiment it took down goes
-        # again in a new pool, resuming from its checkpoint.
-        again = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {
-                pool.submit(train_local, exp_id, list(seeds), episodes, str(runs / exp_id)): exp_id
-                for exp_id in todo
-            }
-            for future in as_completed(futures):
-                exp_id = futures[future]
-                try:
-                    start = future.result()
-                    log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
-                except BrokenProcessPool:
-                    retries[exp_id] += 1
-                    if retries[exp_id] > MAX_RETRIES:
-                        errors[exp_id] = f"worker process died {retries[exp_id]} times"
-                        log(f"{exp_id}: FAILED ({errors[exp_id]})")
-                    else:
-                        again.append(exp_id)
-                        log(f"{exp_id}: worker process died; resuming from its checkpoint")
-                except Exception as exc:  # one failure must not stop the others
-                    errors[exp_id] = f"{type(exc).__name__}: {exc}"
-                    log(f"{exp_id}: FAILED ({errors[exp_id]})")
-        todo = [exp_id for exp_id in todo if exp_id in again]
-    return errors
+    jobs = {
+        exp_id: (train_local, (exp_id, list(seeds), episodes, str(runs / exp_id)))
+        for exp_id in todo
+    }
+
+    def done(exp_id: str, start: int) -> None:
+        log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
+
+    return run_jobs(jobs, workers, log, done)[1]
 
 
 def _run_ray(

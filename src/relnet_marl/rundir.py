@@ -94,8 +94,8 @@ class RunWriter:
                     " or choose another directory"
                 )
             out_dir.mkdir(parents=True, exist_ok=True)
-            write_atomic(out_dir / "config.json", _json(trainer.config.to_dict()))
-            write_atomic(out_dir / "graph.json", _json(trainer.graph.to_dict()))
+            write_atomic(out_dir / "config.json", json_bytes(trainer.config.to_dict()))
+            write_atomic(out_dir / "graph.json", json_bytes(trainer.graph.to_dict()))
             self._files = [open(p, "w", newline="") for p in metrics]  # noqa: SIM115 -- closed in finish()
         self._csv = [csv.writer(f) for f in self._files]
         if not resume:
@@ -160,8 +160,9 @@ class RunWriter:
             f.close()
         if self._tb is not None:
             self._tb.close()
-        write_atomic(self.dir / "summary.json", _json(summary))
+        write_atomic(self.dir / "summary.json", json_bytes(summary))
 
 
-def _json(data: Any) -> bytes:
+def json_bytes(data: Any) -> bytes:
+    """What the run directory's JSON files hold: indented, with a final newline."""
     return (json.dumps(data, indent=2) + "\n").encode()

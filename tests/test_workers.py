@@ -1,0 +1,101 @@
+"""A population split over worker processes: the same bytes as one process, and a
+killed worker's group resumes from its checkpoint."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from relnet_marl.cli import main
+from relnet_marl.config import TrainConfig
+from relnet_marl.workers import merge_summaries, split_seeds, train_part, train_split
+
+ARGS = ["--env", "switch", "--graph", "b", "--seeds", "0,1,2", "--episodes", "40"]
+ARGS += ["--set", "network.hidden=32,32", "--set", "run.checkpoint_every=10", "--no-progress"]
+
+
+def _files(run: Path) -> dict[str, bytes]:
+    names = ["summary.json", "graph.json", *(f"metrics_seed{s}.csv" for s in (0, 1, 2))]
+    return {name: (run / name).read_bytes() for name in names}
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("one") / "run"
+    assert main(["train", *ARGS, "--out", str(out)]) == 0
+    return out
+
+
+def test_two_workers_write_the_bytes_of_one_process(one_process: Path, tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    assert main(["train", *ARGS, "--workers", "2", "--out", str(out)]) == 0
+    assert _files(out) == _files(one_process)
+    assert [p.name for p in sorted((out / "workers").iterdir())] == ["0", "1"]
+    seeds = [json.loads((out / "workers" / k / "summary.json").read_text())["seeds"] for k in "01"]
+    assert seeds == [[0, 1], [2]]
+    rows = (one_process / "metrics_seed0.csv").read_text().splitlines()
+    assert len({row.split(",")[-1] for row in rows[1:]}) > 30  # losses that differ: it learnt
+    capsys.readouterr()
+    assert main(["eval", str(out)]) == 0
+    split_eval = capsys.readouterr().out
+    assert main(["eval", str(one_process)]) == 0
+    assert capsys.readouterr().out == split_eval
+
+
+def _die_after_first_checkpoint(config: dict, part_dir: str) -> int:
+    """A worker's job that kills its own process right after its first checkpoint,
+    the first time only (the marker file says it already died)."""
+    from relnet_marl.rundir import RunWriter
+
+    marker = Path(part_dir).parents[1] / f"died-{Path(part_dir).name}"
+    if not marker.exists():
+        checkpoint = RunWriter.checkpoint
+
+        def checkpoint_then_die(self) -> None:
+            checkpoint(self)
+            marker.write_text("died")
+            os.kill(os.getpid(), signal.SIGKILL)
+
+        RunWriter.checkpoint = checkpoint_then_die
+    return train_part(config, part_dir)
+
+
+def test_a_killed_worker_resumes_from_its_checkpoint(one_process: Path, tmp_path) -> None:
+    config = TrainConfig()
+    for item in ARGS[ARGS.index("--set") :]:
+        if "=" in item:
+            config.set(*item.split("=", 1))
+    config.set("env.name", "switch")
+    config.set("reward.graph", "b")
+    config.set("run.seeds", "0,1,2")
+    config.set("run.episodes", 40)
+    config.set("run.workers", 2)
+    config.set("run.tensorboard", False)
+    lines: list[str] = []
+    out = tmp_path / "run"
+    train_split(config, out, log=lines.append, job=_die_after_first_checkpoint)
+    assert sum("worker process died; resuming from its checkpoint" in x for x in lines) >= 1
+    assert any("resumed from episode 10" in x for x in lines), lines
+    assert _files(out) == _files(one_process)
+
+
+def test_splits_and_merges() -> None:
+    assert split_seeds([5, 6, 7, 8, 9], 2) == [(5, 6, 7), (8, 9)]
+    with pytest.raises(ValueError, match=r"run\.workers must be in \[1, 2\]"):
+        split_seeds([1, 2], 3)
+    a = {"seeds": [0, 1], "failed": {"1": "nan"}, "final": {"red": {"per_seed": [1.0, None]}}}
+    b = {"seeds": [2], "failed": {}, "final": {"red": {"per_seed": [3.0]}}}
+    merged = merge_summaries([a, b])
+    assert merged["seeds"] == [0, 1, 2]
+    assert merged["final"]["red"] == {"mean": 2.0, "ci95": 12.706205, "per_seed": [1.0, None, 3.0]}
+    assert merged["failed"] == {"1": "nan"}
+
+
+def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
+    assert main(["train", *ARGS, "--workers", "4", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err == "relnet: error: run.workers must be in [1, 3] (one seed each at least)"
