@@ -54,16 +54,56 @@ def test_a_full_ring_overwrites_the_oldest_steps() -> None:
     assert replay.data["id"][1].tolist() == [1001, 1002, 1101, 1102, 1103, 0]
 
 
+def test_u_of_one_still_picks_the_last_filled_slot() -> None:
+    """Outside the [0, 1) contract, but what rounding in a caller's arithmetic can give:
+    the pick is clipped to the filled part."""
+    replay = Replay(2, 8, FIELDS)
+    replay.add(_episode(2, 3), torch.tensor([3, 2]))
+    ids = replay.sample(torch.ones(2, 2, dtype=torch.float64))["id"]
+    assert ids.tolist() == [[3, 3], [1002, 1002]]
+
+
+def test_one_transition_is_enough_to_sample() -> None:
+    replay = Replay(2, 4, FIELDS)
+    replay.add(_episode(2, 1), torch.tensor([1, 1]))
+    ids = replay.sample(torch.tensor([[0.0, 0.9], [0.5, 0.99]], dtype=torch.float64))["id"]
+    assert ids.tolist() == [[1, 1], [1001, 1001]]
+
+
 def test_sampling_an_empty_memory_is_refused() -> None:
     replay = Replay(2, 4, FIELDS)
     replay.add(_episode(2, 2), torch.tensor([2, 0]))
-    with pytest.raises(AssertionError, match="empty replay memory"):
+    with pytest.raises(AssertionError, match=r"^sampling from an empty replay memory$"):
         replay.sample(torch.zeros(2, 1, dtype=torch.float64))
+
+
+def test_episodes_of_the_wrong_shape_are_refused() -> None:
+    replay = Replay(2, 4, FIELDS)
+    with pytest.raises(AssertionError, match=r"\(\(3,\), 2\)"):
+        replay.add(_episode(2, 2), torch.tensor([2, 2, 2]))
+    episode = _episode(2, 3)
+    episode["pair"] = episode["pair"][:, :2]
+    with pytest.raises(AssertionError, match=r"\('pair', \(2, 2, 2\), \(2, 3\)\)"):
+        replay.add(episode, torch.tensor([3, 3]))
 
 
 def test_capacity_must_be_positive() -> None:
     with pytest.raises(ValueError, match="capacity must be positive, got 0"):
         Replay(1, 0, FIELDS)
+    ring = Replay(1, 1, FIELDS)  # a ring of one is a memory of the last step
+    ring.add(_episode(1, 3), torch.tensor([3]))
+    assert ring.data["id"].tolist() == [[3]]
+
+
+def test_a_full_memory_round_trips_through_its_state() -> None:
+    replay = Replay(2, 4, FIELDS)
+    replay.add(_episode(2, 6), torch.tensor([6, 5]))
+    restored = Replay(2, 4, FIELDS)
+    restored.load_state_dict(replay.state_dict())
+    assert restored.size_S.tolist() == [4, 4]
+    assert restored.pos_S.tolist() == [2, 1]
+    for name in FIELDS:
+        assert torch.equal(restored.data[name], replay.data[name])
 
 
 def test_state_dict_restores_positions_sizes_and_filled_data() -> None:

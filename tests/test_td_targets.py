@@ -235,3 +235,38 @@ def test_sync_target_copies_the_online_networks() -> None:
         learner.net.flat_P.add_(1.0)
         next(learner.mixer.parameters()).add_(1.0)
     assert torch.equal(learner.td_target(batch), after)
+
+
+@pytest.mark.parametrize("mixer", MIXER_NAMES)
+def test_every_mixer_masks_finished_agents(mixer: str) -> None:
+    """A finished agent's Q-value, however large, changes no head; an independent
+    learner's finished head is exactly 0 (what its loss then compares with the reward)."""
+    learner = _learner(mixer)
+    g = torch.Generator().manual_seed(3)
+    q = torch.randn(S, B, A, generator=g)
+    state = torch.rand(S, B, D, generator=g)
+    alive = NEXT_ALIVE_BA.expand(S, B, A)
+    changed = torch.where(alive, q, 1e3)
+    out = learner.mixer(q, alive, state)
+    assert torch.equal(out, learner.mixer(changed, alive, state))
+    if mixer == "none":
+        assert torch.equal(out, torch.where(alive, q, 0.0))
+
+
+@pytest.mark.parametrize("mixer", ["vdn", "none"])
+def test_the_loss_is_the_mean_squared_td_error(mixer: str) -> None:
+    """``loss_S = mean_{b, h} (Q_tot(s, a) - y)^2`` with the chosen actions' Q-values; what
+    ``update`` reports is the same loss, before its step."""
+    learner = _learner(mixer)
+    _constant_agent_q(learner.net)
+    _constant_agent_q(learner.target_net)
+    batch = _batch()
+    y = _expected(mixer)
+    chosen_SBA = torch.stack(
+        [Q_SAK[s].gather(1, batch["action"][s].T).T for s in range(S)]
+    )  # (S, B, A): Q of each agent's action
+    q_tot = chosen_SBA if mixer == "none" else chosen_SBA.sum(-1, keepdim=True)
+    expected_S = (q_tot - y).square().mean(dim=(1, 2))
+    torch.testing.assert_close(learner.loss(batch), expected_S, rtol=1e-6, atol=1e-6)
+    torch.testing.assert_close(learner.update(batch), expected_S, rtol=1e-6, atol=1e-6)
+    assert not torch.equal(learner.loss(batch), expected_S)  # the step changed the network

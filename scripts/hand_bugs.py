@@ -1,0 +1,128 @@
+"""Apply each of issue 19's one-line bugs by hand and check that the fast tier fails.
+
+    python scripts/hand_bugs.py            # every bug below
+    python scripts/hand_bugs.py 3 5        # only bugs 3 and 5 (numbers from the table)
+
+For each bug: copy ``src/`` to a scratch directory, change the one line there (the work
+tree is never touched), run ``python -m pytest -m "not slow" -x -q`` with that copy first
+on ``PYTHONPATH`` (subprocesses and spawned workers inherit it), and print the first
+failing test. A bug that the fast tier lets through is reported as SURVIVED and makes
+the exit status 1. docs/mutation.md keeps the table of results.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PYTEST_ARGS = ["-p", "no:cacheprovider"]
+
+# (what, file under src/, the line as it is, the line with the bug)
+BUGS = [
+    (
+        "a time-limit truncation treated as termination (rollout)",
+        "relnet_marl/runner.py",
+        "alive_SA = alive_SA & ~result.terminated_BA",
+        "alive_SA = alive_SA & ~(result.terminated_BA | result.truncated_BA)",
+    ),
+    (
+        "the TD target bootstraps after the whole team finished",
+        "relnet_marl/learner.py",
+        "return reward_SBH + self.config.gamma * alive_SBH * q_tot_next_SBH",
+        "return reward_SBH + self.config.gamma * q_tot_next_SBH",
+    ),
+    (
+        "replay sampling from slots not yet filled",
+        "relnet_marl/replay.py",
+        "(u_SN * self.size_S.unsqueeze(1)).long(), self.size_S.unsqueeze(1) - 1",
+        "(u_SN * self.capacity).long(), torch.tensor(self.capacity - 1)",
+    ),
+    (
+        "the Ray backend trains half the requested episodes",
+        "relnet_marl/reproduce.py",
+        "refs[task.remote(exp_id, list(seeds), episodes, files)] = exp_id",
+        "refs[task.remote(exp_id, list(seeds), episodes // 2, files)] = exp_id",
+    ),
+    (
+        "a killed worker's run restarts from scratch instead of resuming",
+        "relnet_marl/reproduce.py",
+        "trainer = Trainer.resume(run_dir) if is_current(run_dir, config) else None",
+        "trainer = None",
+    ),
+    (
+        "gradient clipping over the whole population, not per seed (a NaN seed spreads)",
+        "relnet_marl/learner.py",
+        "scale_S = (max_norm / (sq_S.sqrt() + 1e-6)).clamp(max=1.0)",
+        "scale_S = (max_norm / (sq_S.sum().sqrt() + 1e-6)).clamp(max=1.0)",
+    ),
+    (
+        "the CI's t quantile with n instead of n - 1 degrees of freedom",
+        "relnet_marl/stats.py",
+        "return mean, t_quantile(0.975, n - 1) * math.sqrt(var / n)",
+        "return mean, t_quantile(0.975, n) * math.sqrt(var / n)",
+    ),
+    (
+        "ResourceGrid push rule removed: a moving agent can be pushed",
+        "relnet_envs/resource_grid/core.py",
+        "push = aims & (occupant >= 0) & (act_BA[rows_B, pushed] == NOOP)",
+        "push = aims & (occupant >= 0)",
+    ),
+    (
+        "ResourceGrid push rule removed: pushed into an occupied cell",
+        "relnet_envs/resource_grid/core.py",
+        "ok = push & free",
+        "ok = push",
+    ),
+    (
+        "ResourceGrid battery rule: agents without a budget spend too",
+        "relnet_envs/resource_grid/core.py",
+        "battery = state.battery_BA - (moving_BA & self.limited_A)",
+        "battery = state.battery_BA - moving_BA",
+    ),
+    (
+        "ResourceGrid mobility rule removed: vertical-only agents may move left",
+        "relnet_envs/resource_grid/core.py",
+        "mask[:, :, LEFT] &= ~self.vertical_A",
+        "pass",
+    ),
+]
+
+
+def check(number: int, what: str, path: str, old: str, new: str) -> bool:
+    with tempfile.TemporaryDirectory(prefix="relnet-bug-") as tmp:
+        src = Path(tmp) / "src"
+        shutil.copytree(ROOT / "src", src)
+        target = src / path
+        text = target.read_text()
+        assert text.count(old) == 1, f"bug {number}: {old!r} is not one line of {path}"
+        target.write_text(text.replace(old, new))
+        env = {**os.environ, "PYTHONPATH": str(src)}
+        done = subprocess.run(
+            [sys.executable, "-m", "pytest", "-m", "not slow", "-x", "-q", *PYTEST_ARGS],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+    failed = re.findall(r"^(?:FAILED|ERROR) (\S+)", done.stdout, flags=re.MULTILINE)
+    status = "caught by " + failed[0] if done.returncode != 0 and failed else "SURVIVED"
+    if done.returncode != 0 and not failed:
+        status = f"pytest exit {done.returncode} (no failing test named)"
+    print(f"{number:2d}. {what}\n    {path}: {old}\n    -> {new}\n    {status}", flush=True)
+    return status.startswith("caught")
+
+
+def main(argv: list[str]) -> int:
+    numbers = [int(a) for a in argv] or list(range(1, len(BUGS) + 1))
+    caught = [check(n, *BUGS[n - 1]) for n in numbers]
+    return 0 if all(caught) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
