@@ -27,9 +27,9 @@ PYTEST_ARGS = ["-p", "no:cacheprovider"]
 BUGS = [
     (
         "a time-limit truncation treated as termination (rollout)",
-        "relnet_marl/runner.py",
-        "alive_SA = alive_SA & ~result.terminated_BA",
-        "alive_SA = alive_SA & ~(result.terminated_BA | result.truncated_BA)",
+        "relnet_marl/rollout.py",
+        "next_alive[:, t] = live_SA & ~terminated_SA",
+        "next_alive[:, t] = live_SA & ~terminated_SA & ~truncated_SA",
     ),
     (
         "the TD target bootstraps after the whole team finished",
@@ -52,8 +52,8 @@ BUGS = [
     (
         "a killed worker's run restarts from scratch instead of resuming",
         "relnet_marl/reproduce.py",
-        "trainer = Trainer.resume(run_dir) if is_current(run_dir, config) else None",
-        "trainer = None",
+        "    if is_current(run_dir, config):",
+        "    if False:",
     ),
     (
         "gradient clipping over the whole population, not per seed (a NaN seed spreads)",
