@@ -156,6 +156,7 @@ class ParallelVecEnv:
     def reset(self, seeds_S: Sequence[int]) -> tuple[VecStep, np.ndarray]:
         self._t = 0
         self._obs_SAO[:] = 0.0
+        self._mask_SAK[:] = self._default_mask_AK  # an agent absent at reset masks nothing stale
         for s, env in enumerate(self.envs):
             try:
                 obs, infos = env.reset(seed=int(seeds_S[s]))
