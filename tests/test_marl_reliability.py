@@ -263,3 +263,18 @@ def test_an_unusable_out_directory_is_one_line(tmp_path, capsys) -> None:
     assert main([*TRAIN, "--episodes", "2", "--out", str(blocker / "run")]) == 2
     assert "Not a directory" in _one_error(capsys)
     assert blocker.read_text() == "not a directory"
+
+
+def test_a_checkpoint_from_before_a_new_config_field_still_resumes(tmp_path) -> None:
+    """A field added since the run was checkpointed reads as its default: the checkpoint
+    still belongs to this run; a real difference is still refused."""
+    out = tmp_path / "run"
+    assert main([*TRAIN, "--episodes", "4", "--out", str(out)]) == 0
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    del state["config"]["network"]["kind"], state["config"]["run"]["workers"]
+    torch.save(state, out / "checkpoint.pt")
+    assert Trainer.resume(out).episode == 4
+    state["config"]["learner"]["gamma"] = 0.5
+    torch.save(state, out / "checkpoint.pt")
+    with pytest.raises(ValueError, match=r"another run \(learner\.gamma"):
+        Trainer.resume(out)

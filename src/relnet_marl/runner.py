@@ -313,8 +313,15 @@ class Trainer:
             raise ValueError(
                 f"{source}: checkpoint format {fmt!r}, this relnet reads format {CHECKPOINT_FORMAT}"
             )
-        if state["config"] != self.config.to_dict():
-            key = first_difference(state["config"], self.config.to_dict())
+        # Resolved again: a field added since the checkpoint reads as its (unset) default.
+        try:
+            saved = resolve_config(TrainConfig.from_dict(state["config"])).to_dict()
+        except ConfigError as exc:
+            raise ValueError(
+                f"{source}: the checkpoint's config is not this relnet's: {exc}"
+            ) from None
+        if saved != self.config.to_dict():
+            key = first_difference(saved, self.config.to_dict())
             raise ValueError(f"{source}: the checkpoint belongs to another run ({key} differs)")
         try:
             self.learner.load_state_dict(state["learner"])
