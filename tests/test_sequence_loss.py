@@ -305,3 +305,33 @@ def test_one_step_episodes_and_empty_ones() -> None:
     loss = learner.loss(batch)
     assert loss[0].item() == 0.0
     torch.testing.assert_close(loss[1].item(), (q_tot - y) ** 2, rtol=1e-5, atol=1e-5)
+
+
+def test_a_network_without_a_hand_written_backward_trains_through_autograd(monkeypatch) -> None:
+    """A feed-forward network without a hand-written backward (a plugin's) must take the
+    autograd path: only a network that says ``fast_backward`` has the fast one."""
+    gens = _generators()
+    net = AgentNetworks(A, OBS, K, (6,), gens)
+    net.fast_backward = False
+
+    def missing(*args):
+        raise AssertionError("the hand-written path was taken")
+
+    monkeypatch.setattr(net, "backward", missing)
+    mixer = MIXERS.get("vdn")(MixerSpec(A, D, MixerConfig(), gens))
+    learner = Learner(net, mixer, AGGREGATORS.get("sum")(PRESETS["a"]), LearnerConfig())
+    g = torch.Generator().manual_seed(1)
+    batch = {
+        "obs": torch.rand(S, B, A, OBS, generator=g),
+        "next_obs": torch.rand(S, B, A, OBS, generator=g),
+        "action": torch.randint(0, K, (S, B, A), generator=g),
+        "reward": torch.rand(S, B, A, generator=g),
+        "alive": torch.ones(S, B, A, dtype=torch.bool),
+        "next_alive": torch.ones(S, B, A, dtype=torch.bool),
+        "next_mask": torch.ones(S, B, A, K, dtype=torch.bool),
+        "state": torch.rand(S, B, D, generator=g),
+        "next_state": torch.rand(S, B, D, generator=g),
+    }
+    before = net.flat_P.clone()
+    learner.update(batch)
+    assert not torch.equal(net.flat_P, before)
