@@ -203,3 +203,26 @@ def test_a_network_plugin_is_found_and_duplicates_are_refused(monkeypatch) -> No
         else:
             with pytest.raises(RegistryError, match="duplicate network 'gru'"):
                 NETWORKS.names()
+
+
+def test_a_gru_cut_off_by_the_time_limit_bootstraps_from_the_memory_it_carried() -> None:
+    """Two batches that differ only in whether the agents still act after the last step
+    (truncated vs not): the bootstrap, and so the loss, must be the same; zeroing the
+    memory of a truncated agent would change it."""
+    trainer = Trainer(_gru_config("0,1", episodes=3))
+    trainer.train_episode()
+    batch = trainer.replay.sample(torch.rand(2, 3))
+    T = batch["obs"].shape[2] - 1
+    batch["alive"][:] = True  # episodes in which nobody finishes: all cut off at T
+    batch["next_alive"][:] = True
+    batch["length"][:] = T
+    acting = {k: v.clone() for k, v in batch.items()}
+    acting["alive"][:, :, T] = True
+    cut = {k: v.clone() for k, v in batch.items()}
+    cut["alive"][:, :, T] = False
+    torch.testing.assert_close(
+        trainer.learner.loss(cut), trainer.learner.loss(acting), rtol=0, atol=0
+    )
+    finished = {k: v.clone() for k, v in cut.items()}
+    finished["next_alive"][:, :, T - 1] = False  # terminated instead: no bootstrap at all
+    assert not torch.equal(trainer.learner.loss(finished), trainer.learner.loss(cut))

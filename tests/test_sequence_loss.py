@@ -115,8 +115,9 @@ def test_the_sequence_loss_of_constant_networks_by_hand(double_q: bool) -> None:
 
 
 def _reference(learner: Learner, batch) -> torch.Tensor:
-    """The loss from the networks' own one-step recurrence (as when acting) and the
-    learner's feed-forward TD target and mixer, step by step over every (b, t)."""
+    """The loss from the networks' own one-step recurrence and the learner's feed-forward
+    TD target and mixer, step by step over every (b, t). The memory is carried into step
+    t + 1 unless the agent terminated at step t (a truncated agent bootstraps from it)."""
 
     def q_of(net) -> torch.Tensor:  # (S, B, L, A, K)
         h, qs = net.initial_hidden(B), []
@@ -124,7 +125,7 @@ def _reference(learner: Learner, batch) -> torch.Tensor:
             q, h = net.step(batch["obs"][:, :, t].transpose(1, 2), h)
             qs.append(q.transpose(1, 2))
             if t + 1 < L:
-                h = h * batch["alive"][:, :, t + 1].transpose(1, 2)[..., None]
+                h = h * batch["next_alive"][:, :, t].transpose(1, 2)[..., None]
         return torch.stack(qs, 2)
 
     q_on, q_tg = q_of(learner.net), q_of(learner.target_net).detach()

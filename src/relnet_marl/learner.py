@@ -135,7 +135,10 @@ class Learner:
         S, B, L, A = batch["alive"].shape
         T = L - 1
         obs_SABLO = batch["obs"].permute(0, 3, 1, 2, 4)
-        alive_SABL = batch["alive"].permute(0, 3, 1, 2)
+        # The memory is carried into step t + 1 unless the agent terminated at step t: an
+        # agent cut off by the time limit bootstraps from the state it was carrying.
+        carry_SBLA = torch.cat([batch["alive"][:, :, :1], batch["next_alive"][:, :, :T]], dim=2)
+        alive_SABL = carry_SBLA.permute(0, 3, 1, 2)
         q_SABLK = self.net.unroll(obs_SABLO, alive_SABL)
         action_SABT1 = batch["action"][:, :, :T].permute(0, 3, 1, 2).unsqueeze(4)
         q_SABT = q_SABLK[:, :, :, :T].gather(4, action_SABT1).squeeze(4)

@@ -338,8 +338,10 @@ class GRUAgents(PopulationNetwork):
 
     def unroll(self, obs_SABLO: torch.Tensor, alive_SABL: torch.Tensor) -> torch.Tensor:
         """``q_SABLK`` over whole episodes from a zero hidden state; after step t the state
-        of an agent not alive at t + 1 is zeroed, as when acting. The input side of every
-        step is one batched matmul; only the recurrence runs step by step."""
+        of an agent whose ``alive_SABL[..., t + 1]`` is false is zeroed (the learner passes
+        "not terminated", so a truncated agent keeps its memory for its bootstrap). The
+        input side of every step is one batched matmul; only the recurrence runs step by
+        step."""
         S, A, B, L, n_obs = obs_SABLO.shape
         p = self._ordered(self.params())
         gates = self._input_gates(self._inputs(obs_SABLO.reshape(S, A, B * L, n_obs)), p)
