@@ -263,17 +263,10 @@ def test_a_mixer_parameter_without_gradient_gets_zeros() -> None:
     assert torch.equal(learner.mixer.spare.detach(), torch.ones(S, 3))
 
 
-def test_the_mlp_takes_its_hand_written_backward(monkeypatch) -> None:
-    """The fast path is taken for the MLP (autograd only from the chosen Q-values on)."""
-    gens = _generators()
-    net = AgentNetworks(A, OBS, K, (6,), gens)
-    mixer = MIXERS.get("vdn")(MixerSpec(A, D, MixerConfig(), gens))
-    learner = Learner(net, mixer, AGGREGATORS.get("sum")(PRESETS["a"]), LearnerConfig())
-    calls = []
-    backward = net.backward
-    monkeypatch.setattr(net, "backward", lambda *args: calls.append(1) or backward(*args))
-    g = torch.Generator().manual_seed(0)
-    batch = {
+def _transitions(seed: int) -> dict[str, torch.Tensor]:
+    """A feed-forward batch of random transitions in which every agent stays alive."""
+    g = torch.Generator().manual_seed(seed)
+    return {
         "obs": torch.rand(S, B, A, OBS, generator=g),
         "next_obs": torch.rand(S, B, A, OBS, generator=g),
         "action": torch.randint(0, K, (S, B, A), generator=g),
@@ -284,6 +277,18 @@ def test_the_mlp_takes_its_hand_written_backward(monkeypatch) -> None:
         "state": torch.rand(S, B, D, generator=g),
         "next_state": torch.rand(S, B, D, generator=g),
     }
+
+
+def test_the_mlp_takes_its_hand_written_backward(monkeypatch) -> None:
+    """The fast path is taken for the MLP (autograd only from the chosen Q-values on)."""
+    gens = _generators()
+    net = AgentNetworks(A, OBS, K, (6,), gens)
+    mixer = MIXERS.get("vdn")(MixerSpec(A, D, MixerConfig(), gens))
+    learner = Learner(net, mixer, AGGREGATORS.get("sum")(PRESETS["a"]), LearnerConfig())
+    calls = []
+    backward = net.backward
+    monkeypatch.setattr(net, "backward", lambda *args: calls.append(1) or backward(*args))
+    batch = _transitions(0)
     learner.update(batch)
     assert calls == [1]
 
@@ -321,18 +326,7 @@ def test_a_network_without_a_hand_written_backward_trains_through_autograd(monke
     monkeypatch.setattr(net, "backward", missing)
     mixer = MIXERS.get("vdn")(MixerSpec(A, D, MixerConfig(), gens))
     learner = Learner(net, mixer, AGGREGATORS.get("sum")(PRESETS["a"]), LearnerConfig())
-    g = torch.Generator().manual_seed(1)
-    batch = {
-        "obs": torch.rand(S, B, A, OBS, generator=g),
-        "next_obs": torch.rand(S, B, A, OBS, generator=g),
-        "action": torch.randint(0, K, (S, B, A), generator=g),
-        "reward": torch.rand(S, B, A, generator=g),
-        "alive": torch.ones(S, B, A, dtype=torch.bool),
-        "next_alive": torch.ones(S, B, A, dtype=torch.bool),
-        "next_mask": torch.ones(S, B, A, K, dtype=torch.bool),
-        "state": torch.rand(S, B, D, generator=g),
-        "next_state": torch.rand(S, B, D, generator=g),
-    }
+    batch = _transitions(1)
     before = net.flat_P.clone()
     learner.update(batch)
     assert not torch.equal(net.flat_P, before)
