@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from relnet_marl.config import first_line
 from relnet_marl.envs import EnvError, VecStep
 
 _HORIZON_ATTRS = ("max_cycles", "max_steps", "max_episode_steps")
@@ -205,7 +206,7 @@ class ParallelVecEnv:
         return self._view(), reward_SA, term_SA, trunc_SA
 
     def _failure(self, s: int, where: str, exc: Exception) -> EnvError:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        first = first_line(exc)
         return EnvError(f"env {self.name!r}, copy {s}, {where}: {type(exc).__name__}: {first}")
 
     def close(self) -> None:

@@ -22,6 +22,7 @@ from relnet_marl.config import (
     EnvConfig,
     TrainConfig,
     describe_keys,
+    first_line,
     load_config_file,
 )
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
@@ -215,6 +216,12 @@ def _format_final(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _print_finished(out: Path) -> None:
+    """``--resume`` of a finished run: nothing to train, its final result again."""
+    print(f"{out} is finished; its final greedy rewards:", file=sys.stderr)
+    print(_format_final(json.loads((out / "summary.json").read_text())))
+
+
 def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
 
@@ -223,8 +230,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
         from relnet_marl.workers import train_split
 
         if args.resume and (out / "summary.json").exists():
-            print(f"{args.out} is finished; its final greedy rewards:", file=sys.stderr)
-            print(_format_final(json.loads((out / "summary.json").read_text())))
+            _print_finished(out)
             return
         print(
             f"training {config.mixer.name} on {config.env.name}, seeds {list(config.run.seeds)}"
@@ -238,8 +244,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     if args.resume:
         trainer, resumed = Trainer.open(config, out)
         if resumed and (out / "summary.json").exists() and trainer.episode == trainer.episodes:
-            print(f"{args.out} is finished; its final greedy rewards:", file=sys.stderr)
-            print(_format_final(json.loads((out / "summary.json").read_text())))
+            _print_finished(out)
             return
     else:
         trainer, resumed = Trainer(config), False
@@ -417,7 +422,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
         COMMANDS[args.command](args)
     except (UsageError, ConfigError, ValueError, OSError) as exc:
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        message = first_line(exc) or type(exc).__name__
         print(f"relnet: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

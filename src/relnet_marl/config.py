@@ -27,6 +27,13 @@ class ConfigError(ValueError):
     """A bad key or value; the message is meant for the user."""
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message ("" if it has none): what a one-line error
+    report shows."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else ""
+
+
 @dataclass
 class EnvConfig:
     name: str = "switch"

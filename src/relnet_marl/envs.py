@@ -30,7 +30,7 @@ import numpy as np
 from relnet_envs.core import VectorCore
 from relnet_envs.resource_grid.env import ResourceGridEnv
 from relnet_envs.switch.env import SwitchEnv
-from relnet_marl.config import UNSET_FALLBACKS
+from relnet_marl.config import UNSET_FALLBACKS, first_line
 from relnet_marl.registry import Registry
 
 if TYPE_CHECKING:
@@ -260,7 +260,7 @@ def make_env(config: EnvConfig, render_mode: str | None = None) -> ParallelEnv:
     except EnvError:
         raise
     except Exception as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        first = first_line(exc) or type(exc).__name__
         raise EnvError(f"env {config.name!r} with {kwargs}: {first}") from None
 
 

@@ -184,8 +184,10 @@ class Learner:
             finally:
                 flat_P.requires_grad_(False)
         flat_P.grad.copy_(grad_P)
-        zeros = [torch.zeros_like(p) for p in self.mixer_params]
-        mixer_grads = [z if g is None else g for g, z in zip(mixer_grads, zeros, strict=True)]
+        mixer_grads = [  # a mixer parameter the loss does not reach gets a zero gradient
+            torch.zeros_like(p) if g is None else g
+            for g, p in zip(mixer_grads, self.mixer_params, strict=True)
+        ]
         return loss_S.detach(), mixer_grads
 
     def _fast_gradients(self, batch: Batch) -> tuple[torch.Tensor, list[torch.Tensor]]:

@@ -22,7 +22,7 @@ import torch
 from tqdm import tqdm
 
 from relnet_marl.aggregators import AGGREGATORS
-from relnet_marl.config import ConfigError, TrainConfig, first_difference, validate
+from relnet_marl.config import ConfigError, TrainConfig, first_difference, first_line, validate
 from relnet_marl.envs import make_vec_env, resolve_config
 from relnet_marl.graphs import RelationalGraph, resolve_graph, self_loops
 from relnet_marl.learner import Learner
@@ -327,7 +327,7 @@ class Trainer:
             self.learner.load_state_dict(state["learner"])
             self.replay.load_state_dict(state["replay"])
         except (RuntimeError, KeyError, ValueError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            first = first_line(exc) or type(exc).__name__
             raise ValueError(f"{source}: checkpoint does not fit this run: {first}") from None
         for name, rngs in self._rng_streams().items():
             for rng, rng_state in zip(rngs, state["rngs"][name], strict=True):

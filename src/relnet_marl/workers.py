@@ -11,6 +11,7 @@ resumes from its checkpoint, in the same run or with ``--resume``.
 
 from __future__ import annotations
 
+import copy
 import json
 import shutil
 from collections.abc import Callable, Sequence
@@ -122,7 +123,7 @@ def train_split(
     write_atomic(saved, json_bytes(config.to_dict()))
     jobs = {}
     for k, seeds in enumerate(split_seeds(config.run.seeds, config.run.workers)):
-        part = resolve_config(TrainConfig.from_dict(config.to_dict()))
+        part = copy.deepcopy(config)  # already resolved
         part.run.seeds, part.run.workers = seeds, 1
         part_dir = str(run_dir / "workers" / str(k))
         jobs[f"worker {k} (seeds {list(seeds)})"] = (job, (part.to_dict(), part_dir))
