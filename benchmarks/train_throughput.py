@@ -17,13 +17,24 @@ Reported: seed-episodes/s, env-steps/s (steps of every agent group, i.e. per env
 the time share of rollout vs update (update = replay add/sample + gradient steps), and
 the update's achieved GFLOP/s (matmul FLOPs of online forward, target forward and
 backward, counted analytically) against a measured peak: the best of
-``torch.matmul`` on (S*A*B x 128) @ (128 x 128) float32 matrices, the update's shape.
+``torch.baddbmm`` on S*A stacks of (B x 128) @ (128 x 128) float32, the update's shape.
+
+The update's floor, measured in the same run: every matmul call one gradient step makes
+(forward of the online and the target network, the hand-written backward's weight and
+input gradients), each timed alone at its exact shape, plus one fused Adam step over the
+population's parameters. ``update_vs_floor`` is one measured gradient step
+(``Learner.update``, sampling excluded) over that floor.
+
+Workers: the same population trained by ``relnet_marl.workers.train_split`` over 1 and
+over ``--workers`` processes (default: every core), wall clock from the call to the
+merged summary (process start-up included, as a user pays it).
 
 Times are this process's CPU time (``time.process_time``; one torch thread, so one
 core's worth) unless ``--wall``: on a shared machine other processes' load then does not
 count against either trainer (cache and memory-bandwidth contention still does).
 
-    python benchmarks/train_throughput.py [--episodes 300] [--seeds 10] [--wall] [--json]
+    python benchmarks/train_throughput.py [--episodes 300] [--seeds 10] [--workers N]
+        [--wall] [--json]
 """
 
 from __future__ import annotations
@@ -34,8 +45,9 @@ import itertools
 import json
 import os
 import platform
+import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -44,6 +56,7 @@ from torch import nn
 from relnet_marl.config import TrainConfig
 from relnet_marl.envs import make_core, resolve_config
 from relnet_marl.runner import Trainer
+from relnet_marl.workers import train_split
 
 clock = time.process_time
 
@@ -61,6 +74,7 @@ class Timing:
     rollout_s: float
     update_s: float
     update_flops: float
+    extra: dict[str, float] = field(default_factory=dict)
 
     def row(self) -> dict[str, float]:
         total = self.rollout_s + self.update_s
@@ -71,6 +85,7 @@ class Timing:
             "update_share": self.update_s / total,
             "update_gflops": self.update_flops / self.update_s / 1e9,
             "seconds": total,
+            **self.extra,
         }
 
 
@@ -93,17 +108,60 @@ def flops_per_update(widths: list[int], stacks: int, batch: int) -> float:
     return flops
 
 
-def matmul_peak(rows: int, width: int = 128, repeats: int = 7) -> float:
-    """Best GFLOP/s of ``torch.matmul`` on (rows x width) @ (width x width) float32."""
-    a, b = torch.randn(rows, width), torch.randn(width, width)
-    n = max(1, int(2e8 / (2 * rows * width * width)))
+def best_time(fn, repeats: int = 7, min_seconds: float = 0.02) -> float:
+    """Best per-call seconds of ``fn()`` over ``repeats`` timed loops."""
+    fn()
+    n, start = 1, clock()
+    while clock() - start < min_seconds / 4 and n < 1 << 16:
+        fn()
+        n += 1
     best = float("inf")
     for _ in range(repeats):
         start = clock()
         for _ in range(n):
-            torch.matmul(a, b)
+            fn()
         best = min(best, (clock() - start) / n)
-    return 2 * rows * width * width / best / 1e9
+    return best
+
+
+def baddbmm_peak(stacks: int, rows: int, width: int = 128) -> float:
+    """Best GFLOP/s of ``torch.baddbmm`` on ``stacks`` (rows x width) @ (width x width)."""
+    a, w = torch.randn(stacks, rows, width), torch.randn(stacks, width, width)
+    b = torch.randn(stacks, 1, width)
+    out = torch.empty(stacks, rows, width)
+    seconds = best_time(lambda: torch.baddbmm(b, a, w, out=out))
+    return 2 * stacks * rows * width * width / seconds / 1e9
+
+
+def update_floor(widths: list[int], stacks: int, batch: int, params: int) -> dict[str, float]:
+    """Seconds of one gradient step's matmuls (each call at its shape, timed alone) and of
+    one fused Adam step over ``params`` parameters."""
+    matmul = 0.0
+    for layer, (n_in, n_out) in enumerate(itertools.pairwise(widths)):
+        x, w = torch.randn(stacks, batch, n_in), torch.randn(stacks, n_in, n_out)
+        b, y = torch.randn(stacks, 1, n_out), torch.empty(stacks, batch, n_out)
+        dy, dw = torch.randn(stacks, batch, n_out), torch.empty(stacks, n_in, n_out)
+        dx = torch.empty(stacks, batch, n_in)
+        forward = best_time(lambda x=x, w=w, b=b, y=y: torch.baddbmm(b, x, w, out=y))
+        weight_grad = best_time(lambda x=x, dy=dy, dw=dw: torch.bmm(x.transpose(1, 2), dy, out=dw))
+        matmul += 2 * forward + weight_grad  # online and target forward, dW
+        if layer > 0:
+            matmul += best_time(lambda dy=dy, w=w, dx=dx: torch.bmm(dy, w.transpose(1, 2), out=dx))
+    flat = torch.zeros(params)
+    flat.grad = torch.randn(params) * 1e-3
+    adam = torch.optim.Adam([flat], lr=1e-3, fused=True)
+    adam_s = best_time(adam.step)
+    return {"matmul_s": matmul, "adam_s": adam_s, "floor_s": matmul + adam_s}
+
+
+def run_workers(config: TrainConfig, workers: int) -> float:
+    """Wall seconds of ``train_split`` over ``workers`` processes, from scratch."""
+    config = copy.deepcopy(config)
+    config.run.workers, config.run.tensorboard = workers, False
+    with tempfile.TemporaryDirectory(prefix="relnet-bench-") as tmp:
+        start = time.perf_counter()
+        train_split(config, f"{tmp}/run", log=lambda _: None)
+        return time.perf_counter() - start
 
 
 def run_population(config: TrainConfig, fast_backward: bool = True) -> Timing:
@@ -124,6 +182,17 @@ def run_population(config: TrainConfig, fast_backward: bool = True) -> Timing:
         return returns_SA, length_S
 
     trainer.collector.rollout = timed_rollout
+    step_s, steps_taken, learn = 0.0, 0, trainer.learner.update
+
+    def timed_update(batch):
+        nonlocal step_s, steps_taken
+        start = clock()
+        loss = learn(batch)
+        step_s += clock() - start
+        steps_taken += 1
+        return loss
+
+    trainer.learner.update = timed_update
     start = clock()
     for _ in range(trainer.episodes):
         trainer.train_episode()
@@ -135,7 +204,8 @@ def run_population(config: TrainConfig, fast_backward: bool = True) -> Timing:
         * G
         * flops_per_update(widths, S * len(trainer.agents), config.replay.batch_size)
     )
-    return Timing(S * trainer.episodes, steps, rollout_s, total - rollout_s, flops)
+    extra = {"gradient_step_ms": 1e3 * step_s / max(1, steps_taken)}
+    return Timing(S * trainer.episodes, steps, rollout_s, total - rollout_s, flops, extra)
 
 
 class BaselineSeed:
@@ -270,6 +340,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=300)
     parser.add_argument("--seeds", type=int, default=10, help="population size")
     parser.add_argument("--baseline-seeds", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--workloads", default=",".join(WORKLOADS))
     parser.add_argument("--wall", action="store_true", help="wall time instead of CPU time")
     parser.add_argument("--json", action="store_true")
@@ -281,7 +352,8 @@ def main() -> None:
     for name in args.workloads.split(","):
         config = config_for(name, args.seeds, args.episodes)
         agents = len(make_core(config.env).agents)
-        peak = matmul_peak(args.seeds * agents * config.replay.batch_size)
+        stacks, batch = args.seeds * agents, config.replay.batch_size
+        peak = baddbmm_peak(stacks, batch, config.network.hidden[0])
         population = run_population(config).row()
         autograd = run_population(config, fast_backward=False).row()
         baseline = run_baseline(config, args.baseline_seeds).row()
@@ -289,7 +361,22 @@ def main() -> None:
             row["peak_gflops"] = peak
             row["update_fraction_of_peak"] = row["update_gflops"] / peak
         population["speedup"] = population["seed_episodes_per_s"] / baseline["seed_episodes_per_s"]
-        results[name] = {"population": population, "autograd": autograd, "baseline": baseline}
+        core = make_core(config.env)
+        widths = [core.obs_dim, *config.network.hidden, core.n_actions]
+        params = Trainer(config).learner.net.flat_P.numel()
+        floor = update_floor(widths, stacks, batch, params)
+        floor["update_vs_floor"] = population["gradient_step_ms"] / 1e3 / floor["floor_s"]
+        seed_episodes = args.seeds * args.episodes
+        workers = {
+            str(n): seed_episodes / run_workers(config, n) for n in sorted({1, args.workers})
+        }
+        results[name] = {
+            "population": population,
+            "autograd": autograd,
+            "baseline": baseline,
+            "floor": floor,
+            "workers_seed_episodes_per_wall_s": workers,
+        }
     machine = {
         "platform": platform.platform(),
         "cpus": os.cpu_count(),
@@ -302,7 +389,8 @@ def main() -> None:
     columns = ("seed-ep/s", "steps/s", "rollout", "update", "GFLOP/s", "peak", "%peak")
     print(f"{'workload':<9} {'trainer':<10} " + " ".join(f"{c:>9}" for c in columns))
     for name, rows in results.items():
-        for kind, r in rows.items():
+        for kind in ("population", "autograd", "baseline"):
+            r = rows[kind]
             cells = (
                 f"{r['seed_episodes_per_s']:.0f}",
                 f"{r['env_steps_per_s']:.0f}",
@@ -313,7 +401,17 @@ def main() -> None:
                 f"{r['update_fraction_of_peak']:.0%}",
             )
             print(f"{name:<9} {kind:<10} " + " ".join(f"{c:>9}" for c in cells))
-        print(f"{name:<9} speedup of the population trainer: {rows['population']['speedup']:.1f}x")
+        floor, pop = rows["floor"], rows["population"]
+        print(
+            f"{name:<9} speedup of the population trainer: {pop['speedup']:.1f}x; one gradient"
+            f" step {pop['gradient_step_ms']:.2f} ms against a floor of"
+            f" {1e3 * floor['floor_s']:.2f} ms (matmul {1e3 * floor['matmul_s']:.2f} + Adam"
+            f" {1e3 * floor['adam_s']:.2f}): {floor['update_vs_floor']:.2f}x"
+        )
+        walls = ", ".join(
+            f"{n} worker(s) {v:.0f}" for n, v in rows["workers_seed_episodes_per_wall_s"].items()
+        )
+        print(f"{name:<9} seed-episodes per wall second: {walls}")
     print(
         f"{machine['platform']}, {machine['cpus']} CPUs, torch {machine['torch']}, 1 thread, "
         f"{args.episodes} episodes, {machine['clock']}"

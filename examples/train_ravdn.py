@@ -8,7 +8,7 @@ import sys
 from relnet_marl import TrainConfig, Trainer
 
 config = TrainConfig()
-config.env.n_agents = 2
+config.env.kwargs["n_agents"] = 2  # constructor arguments of the env
 config.reward.graph = "b"  # red -> blue: blue's reward counts twice, so blue crosses first
 config.mixer.name = "vdn"
 config.run.seeds = (0, 1, 2)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 
+import pytest
+
 from relnet_envs.resource_grid.scenarios import SCENARIOS
 
 SWITCH_VARIANTS = [
@@ -53,3 +55,13 @@ def interrupted_then_resumed(argv: list[str], kill_after: int, monkeypatch, caps
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 0
     return capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    """One local Ray instance for a module's Ray tests (starting one takes seconds); shut
+    down when the module's tests are done."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False)
+    yield ray
+    ray.shutdown()

@@ -344,16 +344,7 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
         build_report(tmp_path)
 
 
-# The Ray tests come last and share one local Ray instance (starting one takes seconds);
-# it is shut down when this module's tests are done.
-@pytest.fixture(scope="module")
-def ray_session():
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
-    yield ray
-    ray.shutdown()
-
-
+# The Ray tests come last: they share one local Ray instance (conftest's ray_session).
 def test_ray_backend_matches_local(ray_session, local_run: Path, tmp_path: Path) -> None:
     outcomes = reproduce(["rc-c", "switch2-b"], out=tmp_path, backend="ray", **TINY)
     assert [o.status for o in outcomes] == ["done", "done"]
@@ -364,30 +355,28 @@ def test_ray_backend_matches_local(ray_session, local_run: Path, tmp_path: Path)
     assert [e["episodes"] for e in results] == [TINY["episodes"]] * 2
 
 
-def _die_on_first_attempt(exp_id, seeds, episodes, files, marker):
+def _die_on_first_attempt(exp_id, seeds, episodes, marker, run_dir):
     """A Ray task whose first worker dies abruptly, as a killed or crashed worker would."""
-    from relnet_marl.reproduce import train_files
+    from relnet_marl.reproduce import train_local
 
     if not os.path.exists(marker):
         Path(marker).write_text("died once")
         os._exit(1)
-    return train_files(exp_id, seeds, episodes, files)
+    return train_local(exp_id, seeds, episodes, run_dir)
 
 
 def test_ray_backend_retries_a_task_whose_worker_died(
     ray_session, local_run: Path, tmp_path: Path
 ) -> None:
-    from relnet_marl.reproduce import _run_ray
+    from relnet_marl.workers import run_in_dirs
 
     marker = tmp_path / "marker"
-
-    def task(exp_id, seeds, episodes, files):
-        return _die_on_first_attempt(exp_id, seeds, episodes, files, str(marker))
-
-    errors = _run_ray(
-        ["rc-c"], TINY["seeds"], TINY["episodes"], tmp_path / "runs", None, print, task
-    )
+    job = (_die_on_first_attempt, ("rc-c", TINY["seeds"], TINY["episodes"], str(marker)))
+    jobs = {"rc-c": (*job, tmp_path / "runs" / "rc-c")}
+    finished: list[str] = []
+    errors = run_in_dirs(jobs, "ray", 1, None, print, lambda key, _: finished.append(key))
     assert errors == {}
+    assert finished == ["rc-c"]
     assert marker.read_text() == "died once"
     build_report(tmp_path)
     assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]

@@ -83,6 +83,23 @@ def test_a_killed_worker_resumes_from_its_checkpoint(one_process: Path, tmp_path
     assert _files(out) == _files(one_process)
 
 
+def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Path, tmp_path):
+    out = tmp_path / "run"
+    args = ["train", *ARGS, "--workers", "2", "--backend", "ray", "--out", str(out)]
+    assert main(args) == 0
+    assert _files(out) == _files(one_process)
+    # one Ray task, the whole population: the same bytes again
+    out1 = tmp_path / "one_task"
+    assert main(["train", *ARGS, "--backend", "ray", "--out", str(out1)]) == 0
+    assert _files(out1) == _files(one_process)
+    assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
+
+
+def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
+    assert main(["train", *ARGS, "--address", "h:6379", "--out", str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"
+
+
 def test_splits_and_merges() -> None:
     assert split_seeds([5, 6, 7, 8, 9], 2) == [(5, 6, 7), (8, 9)]
     with pytest.raises(ValueError, match=r"run\.workers must be in \[1, 2\]"):

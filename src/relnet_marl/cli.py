@@ -18,6 +18,7 @@ from typing import NoReturn
 import numpy as np
 
 from relnet_marl.config import (
+    BACKENDS,
     ConfigError,
     EnvConfig,
     TrainConfig,
@@ -131,6 +132,14 @@ def _build_parser() -> argparse.ArgumentParser:
         help="continue the run in --out from its last checkpoint (same config required)",
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        default="local",
+        help="local (default): the workers are processes here; ray: each worker's seeds a"
+        " Ray task (same numbers)",
+    )
+    train.add_argument("--address", help="ray: address of a running cluster to join")
 
     ev = sub.add_parser("eval", help="greedy episodes from a run directory's checkpoint")
     ev.add_argument("run_dir")
@@ -226,7 +235,9 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
 
     config, out = _train_config(args), Path(args.out)
-    if config.run.workers > 1:
+    if args.address and args.backend != "ray":
+        raise UsageError("--address needs --backend ray")
+    if config.run.workers > 1 or args.backend == "ray":
         from relnet_marl.workers import train_split
 
         if args.resume and (out / "summary.json").exists():
@@ -234,11 +245,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
             return
         print(
             f"training {config.mixer.name} on {config.env.name}, seeds {list(config.run.seeds)}"
-            f" over {config.run.workers} worker processes -> {args.out}",
+            f" over {config.run.workers} worker(s) ({args.backend}) -> {args.out}",
             file=sys.stderr,
         )
         log = functools.partial(print, file=sys.stderr)
-        summary = train_split(config, out, resume=args.resume, log=log)
+        summary = train_split(
+            config, out, args.resume, log, backend=args.backend, address=args.address
+        )
         print(_format_final(summary))
         return
     if args.resume:

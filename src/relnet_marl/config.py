@@ -34,6 +34,10 @@ def first_line(exc: BaseException) -> str:
     return text.splitlines()[0] if text else ""
 
 
+BACKENDS = ("local", "ray")
+"""Where worker jobs run: spawned processes here, or Ray tasks (``relnet_marl.workers``)."""
+
+
 @dataclass
 class EnvConfig:
     name: str = "switch"

@@ -6,15 +6,12 @@ seeds and budget) is kept and skipped; an interrupted one resumes from its last
 checkpoint (bit-identical to an uninterrupted run); anything else is trained from
 scratch. One failing experiment does not stop the others: it is listed in the report.
 
-Backends
+Backends (``relnet_marl.workers.run_in_dirs``)
     ``local`` runs one experiment per process, as many at once as the machine has
     cores (each trainer uses one thread); if a worker process dies (killed, out of
     memory), the experiments it took down resume from their checkpoints in fresh
     workers, up to ``MAX_RETRIES`` times. ``ray`` makes every experiment a Ray task
-    (``--address`` joins a running cluster; without it a local Ray instance is
-    started); a task trains in its worker's scratch directory and sends the run
-    directory's files back, so workers need no shared file system, and a task whose
-    worker died is retried.
+    (``--address`` joins a running cluster) that needs no shared file system.
 """
 
 from __future__ import annotations
@@ -23,20 +20,16 @@ import json
 import os
 import shutil
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from relnet_marl.config import ConfigError, TrainConfig
+from relnet_marl.config import BACKENDS, ConfigError, TrainConfig
 from relnet_marl.envs import resolve_config
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
-from relnet_marl.rundir import write_atomic
 from relnet_marl.runner import Trainer, config_graph
-from relnet_marl.workers import MAX_RETRIES, run_jobs
-
-BACKENDS = ("local", "ray")
+from relnet_marl.workers import run_in_dirs
 
 
 @dataclass(frozen=True)
@@ -94,79 +87,6 @@ def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir
     return 0
 
 
-def train_files(
-    exp_id: str, seeds: Sequence[int], episodes: int | None, files: dict[str, bytes]
-) -> dict[str, bytes]:
-    """Ray's task: train (or resume, from ``files``) in a scratch directory; the run's files.
-
-    Workers need no shared file system: the driver sends what it has of the run
-    (so an interrupted experiment resumes on any worker) and writes back what comes.
-    """
-    with tempfile.TemporaryDirectory(prefix=f"relnet-{exp_id}-") as tmp:
-        run_dir = Path(tmp) / exp_id
-        if files:
-            _write_files(run_dir, files)
-        train_local(exp_id, seeds, episodes, str(run_dir))
-        return {p.name: p.read_bytes() for p in sorted(run_dir.iterdir()) if p.is_file()}
-
-
-def _write_files(run_dir: Path, files: dict[str, bytes]) -> None:
-    run_dir.mkdir(parents=True, exist_ok=True)
-    # The summary last: a run directory with a summary is a complete one.
-    for name in sorted(files, key=lambda n: n == "summary.json"):
-        write_atomic(run_dir / name, files[name])
-
-
-def _run_local(todo, seeds, episodes, runs: Path, workers: int, log) -> dict[str, str]:
-    jobs = {
-        exp_id: (train_local, (exp_id, list(seeds), episodes, str(runs / exp_id)))
-        for exp_id in todo
-    }
-
-    def done(exp_id: str, start: int) -> None:
-        log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
-
-    return run_jobs(jobs, workers, log, done)[1]
-
-
-def _run_ray(
-    todo, seeds, episodes, runs: Path, address: str | None, log, task_fn: Callable | None = None
-) -> dict[str, str]:
-    """Each experiment a Ray task (``task_fn``, default ``train_files``), retried if its
-    worker dies."""
-    try:
-        import ray  # an optional extra
-    except ImportError:
-        raise ValueError("the ray backend needs Ray: pip install 'relnet[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        if address:
-            ray.init(address=address)
-        else:
-            ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
-    task_fn = task_fn or train_files
-    task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(task_fn)
-    refs = {}
-    for exp_id in todo:
-        run_dir = runs / exp_id
-        files = {p.name: p.read_bytes() for p in run_dir.glob("*") if p.is_file()}
-        refs[task.remote(exp_id, list(seeds), episodes, files)] = exp_id
-    errors: dict[str, str] = {}
-    pending = list(refs)
-    while pending:
-        ready, pending = ray.wait(pending, num_returns=1)
-        exp_id = refs[ready[0]]
-        try:
-            _write_files(runs / exp_id, ray.get(ready[0]))
-            log(f"{exp_id}: done")
-        except Exception as exc:  # one failure must not stop the others
-            errors[exp_id] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
-            log(f"{exp_id}: FAILED ({errors[exp_id]})")
-    if started:
-        ray.shutdown()
-    return errors
-
-
 def reproduce(
     ids: Sequence[str] | None = None,
     seeds: Sequence[int] = tuple(range(10)),
@@ -187,6 +107,7 @@ def reproduce(
         raise ValueError(f"unknown experiment id(s) {unknown}; known: {', '.join(EXPERIMENTS)}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    workers = workers or os.cpu_count() or 1
     out = Path(out)
     runs = out / "runs"
     try:
@@ -203,10 +124,12 @@ def reproduce(
     # Longest first: the last experiment to start then delays the end the least.
     todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)
     if todo:
-        if backend == "local":
-            errors = _run_local(todo, seeds, episodes, runs, workers or os.cpu_count() or 1, log)
-        else:
-            errors = _run_ray(todo, seeds, episodes, runs, address, log)
+        jobs = {i: (train_local, (i, list(seeds), episodes), runs / i) for i in todo}
+
+        def done(exp_id: str, start: int) -> None:
+            log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
+
+        errors = run_in_dirs(jobs, backend, workers, address, log, done)
         outcomes += [
             Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done") for i in todo
         ]

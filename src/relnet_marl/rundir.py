@@ -57,6 +57,21 @@ def clear_run(run_dir: Path) -> None:
         (run_dir / name).unlink(missing_ok=True)
 
 
+def read_files(run_dir: Path) -> dict[str, bytes]:
+    """A run directory's top-level files (what a Ray task sends back; no subdirectories)."""
+    if not run_dir.is_dir():
+        return {}
+    return {p.name: p.read_bytes() for p in sorted(run_dir.iterdir()) if p.is_file()}
+
+
+def write_files(run_dir: Path, files: dict[str, bytes]) -> None:
+    """Write ``read_files``' result into ``run_dir``, the summary last: a directory with a
+    summary is a complete one, even if this is interrupted."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    for name in sorted(files, key=lambda n: n == "summary.json"):
+        write_atomic(run_dir / name, files[name])
+
+
 def write_atomic(path: Path, data: bytes) -> None:
     """Write via a temporary file and ``os.replace``: readers never see a partial file."""
     tmp = path.with_name(f".{path.name}.tmp")

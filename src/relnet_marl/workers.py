@@ -7,13 +7,21 @@ run directory keeps its usual top level (``config.json``, ``graph.json``,
 ``metrics_seed{S}.csv``, ``summary.json``); each group is a complete run directory of
 its own under ``workers/{k}/`` (its checkpoint included), so a killed worker's group
 resumes from its checkpoint, in the same run or with ``--resume``.
+
+Backends (``run_in_dirs``): ``local`` runs the jobs in spawned processes on this machine;
+``ray`` makes each job a Ray task (``address`` joins a running cluster; without it a local
+Ray instance is started) that trains in its worker's scratch directory from the files the
+driver sends and sends the run directory's files back, so workers need no shared file
+system; a task whose worker died is retried from the files it was sent.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import os
 import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -23,13 +31,16 @@ from typing import Any
 
 import numpy as np
 
-from relnet_marl.config import ConfigError, TrainConfig, first_difference
+from relnet_marl.config import BACKENDS, ConfigError, TrainConfig, first_difference
 from relnet_marl.envs import resolve_config
-from relnet_marl.rundir import json_bytes, write_atomic
+from relnet_marl.rundir import json_bytes, read_files, write_atomic, write_files
 from relnet_marl.stats import mean_ci95
 
 MAX_RETRIES = 3
 """How often one job may lose its worker process before it is given up."""
+
+DirJob = tuple[Callable[..., Any], tuple, Path]
+"""``(fn, args, run_dir)``: a job that trains ``fn(*args, run_dir)`` into a run directory."""
 
 
 def run_jobs(
@@ -72,6 +83,85 @@ def run_jobs(
     return results, errors
 
 
+def in_scratch(fn: Callable[..., Any], args: tuple, files: dict[str, bytes]) -> tuple[Any, dict]:
+    """``fn(*args, run_dir)`` in a scratch run directory holding ``files`` (a Ray task: the
+    driver's copy of the run, so it resumes on any worker); its result and the files."""
+    with tempfile.TemporaryDirectory(prefix="relnet-") as tmp:
+        run_dir = Path(tmp) / "run"
+        write_files(run_dir, files)
+        result = fn(*args, str(run_dir))
+        return result, read_files(run_dir)
+
+
+def run_ray_jobs(
+    jobs: dict[str, tuple[Callable[..., Any], tuple]],
+    address: str | None,
+    log: Callable[[str], None],
+    done: Callable[[str, Any], None] | None = None,
+) -> tuple[dict[str, Any], dict[str, str]]:
+    """``run_jobs`` on Ray: each job a task of one CPU, retried if its worker dies."""
+    try:
+        import ray  # an optional extra
+    except ImportError:
+        raise ValueError("the ray backend needs Ray: pip install 'relnet[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address)
+        else:
+            ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
+    try:
+        refs = {}
+        for key, (fn, args) in jobs.items():
+            task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(fn)
+            refs[task.remote(*args)] = key
+        results: dict[str, Any] = {}
+        errors: dict[str, str] = {}
+        pending = list(refs)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            key = refs[ready[0]]
+            try:
+                results[key] = ray.get(ready[0])
+                if done is not None:
+                    done(key, results[key])
+            except Exception as exc:  # one failure must not stop the others
+                errors[key] = f"{type(exc).__name__}: {str(exc).splitlines()[0]}"
+                log(f"{key}: FAILED ({errors[key]})")
+        return results, errors
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_in_dirs(
+    jobs: dict[str, DirJob],
+    backend: str,
+    workers: int,
+    address: str | None,
+    log: Callable[[str], None],
+    done: Callable[[str, Any], None],
+) -> dict[str, str]:
+    """Run jobs that each train into a run directory, on either backend; ``done(key,
+    result)`` as each finishes (its files already in its run directory). Returns errors."""
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if backend == "local":
+        local = {key: (fn, (*args, str(run_dir))) for key, (fn, args, run_dir) in jobs.items()}
+        return run_jobs(local, workers, log, done)[1]
+
+    def landed(key: str, result_files: tuple[Any, dict[str, bytes]]) -> None:
+        result, files = result_files
+        write_files(jobs[key][2], files)
+        done(key, result)
+
+    remote = {
+        key: (in_scratch, (fn, args, read_files(run_dir)))
+        for key, (fn, args, run_dir) in jobs.items()
+    }
+    return run_ray_jobs(remote, address, log, landed)[1]
+
+
 def split_seeds(seeds: Sequence[int], workers: int) -> list[tuple[int, ...]]:
     """``workers`` contiguous, non-empty groups of seeds (as even as possible)."""
     if not 1 <= workers <= len(seeds):
@@ -104,9 +194,12 @@ def train_split(
     resume: bool = False,
     log: Callable[[str], None] = print,
     job: Callable[[dict[str, Any], str], int] = train_part,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
-    """Train ``config``'s population over ``run.workers`` processes into ``run_dir``;
-    returns the summary, byte for byte the one a single process writes."""
+    """Train ``config``'s population over ``run.workers`` processes (``backend`` local or
+    ray) into ``run_dir``; returns the summary, byte for byte the one a single process
+    writes."""
     config, run_dir = resolve_config(config), Path(run_dir)
     saved = run_dir / "config.json"
     if saved.exists() and not resume:
@@ -121,17 +214,20 @@ def train_split(
             raise ConfigError(f"{str(run_dir)!r} holds another run: its config differs in {key}")
     run_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(saved, json_bytes(config.to_dict()))
-    jobs = {}
+    jobs: dict[str, DirJob] = {}
     for k, seeds in enumerate(split_seeds(config.run.seeds, config.run.workers)):
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds, part.run.workers = seeds, 1
-        part_dir = str(run_dir / "workers" / str(k))
-        jobs[f"worker {k} (seeds {list(seeds)})"] = (job, (part.to_dict(), part_dir))
+        jobs[f"worker {k} (seeds {list(seeds)})"] = (
+            job,
+            (part.to_dict(),),
+            run_dir / "workers" / str(k),
+        )
 
     def done(key: str, start: int) -> None:
         log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
 
-    _, errors = run_jobs(jobs, config.run.workers, log, done)
+    errors = run_in_dirs(jobs, backend, config.run.workers, address, log, done)
     if errors:
         key, why = next(iter(errors.items()))
         raise ValueError(f"{key} failed: {why}; the others' progress is kept (--resume)")
