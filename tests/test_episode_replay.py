@@ -159,3 +159,13 @@ def test_a_state_larger_than_the_capacity_is_refused() -> None:
     with pytest.raises(ValueError, match=r"^replay field 'id' has shape \(2, 3, 3\)$"):
         EpisodeReplay(2, 2, FIELDS).load_state_dict(state)
     EpisodeReplay(2, 3, FIELDS).load_state_dict(state)  # exactly full is fine
+
+
+def test_g_batches_at_once_are_the_g_batches_one_by_one() -> None:
+    replay = _filled(2, 5, 4)
+    u_GSN = torch.rand(3, 2, 6, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    together = replay.sample(u_GSN)
+    assert together["pair"].shape == (3, 2, 6, L, 2)
+    for g in range(3):
+        alone = replay.sample(u_GSN[g])
+        assert all(torch.equal(together[name][g], alone[name]) for name in alone)

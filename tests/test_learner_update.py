@@ -89,3 +89,31 @@ def test_the_configured_learning_rate_sizes_the_first_step(lr: float) -> None:
     step = (learner.net.flat_P - before).abs()
     grad = learner.net.flat_P.grad.abs()
     torch.testing.assert_close(step[grad > 1e-4].max(), torch.tensor(lr), rtol=1e-3, atol=0)
+
+
+@pytest.mark.parametrize("mixer", ["vdn", "qmix"])
+def test_the_direct_adam_step_is_torchs_step_bit_for_bit(mixer: str, monkeypatch) -> None:
+    """``Learner._adam_step`` skips ``Optimizer.step``'s bookkeeping: twenty updates (with
+    a mixer's parameters, and a learning rate changed on the way, as a resume could) must
+    leave every parameter and Adam moment exactly where ``optimizer.step()`` leaves them."""
+    runs = []
+    for direct in (True, False):
+        gens = [torch.Generator().manual_seed(70 + s) for s in range(S)]
+        learner = _learner(MIXERS.get(mixer)(MixerSpec(A, D, MixerConfig(name=mixer), gens)))
+        if not direct:
+            monkeypatch.setattr(learner, "_adam_step", learner.optimizer.step)
+        g = torch.Generator().manual_seed(3)
+        for step in range(20):
+            if step == 10:
+                learner.optimizer.param_groups[0]["lr"] = 3e-3
+            learner.update(_batch(torch.randn(S, B, A, generator=g)))
+        state = learner.optimizer.state_dict()["state"]
+        runs.append([learner.net.flat_P, *learner.mixer_params, *state.values()])
+    direct, ordinary = runs
+    assert len(direct) == len(ordinary)
+    for a, b in zip(direct, ordinary, strict=True):
+        if isinstance(a, dict):
+            assert all(torch.equal(a[k], b[k]) for k in a), sorted(a)
+        else:
+            assert torch.equal(a, b)
+    assert not torch.equal(direct[0], _learner().net.flat_P)  # it did train

@@ -142,3 +142,17 @@ def test_a_state_of_another_shape_is_refused(change, message: str) -> None:
     change(state)
     with pytest.raises(ValueError, match=message):
         Replay(2, 8, FIELDS).load_state_dict(state)
+
+
+def test_g_batches_at_once_are_the_g_batches_one_by_one() -> None:
+    """The trainer samples an episode's G batches in one call: batch g must be exactly
+    what ``u_GSN[g]`` alone picks (seeds of different fill, so a mixed-up seed shows)."""
+    replay = Replay(3, 64, FIELDS)
+    replay.add(_episode(3, 40), torch.tensor([3, 17, 40]))
+    u_GSN = torch.rand(4, 3, 8, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    together = replay.sample(u_GSN)
+    assert together["pair"].shape == (4, 3, 8, 2)
+    for g in range(4):
+        alone = replay.sample(u_GSN[g])
+        assert all(torch.equal(together[name][g], alone[name]) for name in FIELDS)
+    assert len({tuple(together["id"][g, 1].tolist()) for g in range(4)}) == 4  # g differs

@@ -52,19 +52,20 @@ class Replay:
 
     def sample(self, u_SN: torch.Tensor) -> dict[str, torch.Tensor]:
         """A batch ``(S, N, ...)`` per field; ``u_SN`` uniforms in [0, 1) pick the indices.
+        ``u_GSN`` gives G batches at once, ``(G, S, N, ...)`` (one gather per field, not G).
 
         The caller supplies the randomness so that each seed's draws come from its own
         stream. Every seed must hold at least one transition.
         """
         assert bool((self.size_S > 0).all()), "sampling from an empty replay memory"
-        idx_SN = torch.minimum(
-            (u_SN * self.size_S.unsqueeze(1)).long(), self.size_S.unsqueeze(1) - 1
-        )
+        S = self.n_seeds
+        assert u_SN.shape[-2] == S, (tuple(u_SN.shape), S)
+        size_S1 = self.size_S.unsqueeze(1)
+        idx_SN = torch.minimum((u_SN * size_S1).long(), size_S1 - 1)
         flat = (self._row_S1 + idx_SN).reshape(-1)
-        S, N = u_SN.shape
         return {  # index_select: a few times faster than advanced indexing at this size
             name: torch.index_select(store.view(S * self.capacity, *store.shape[2:]), 0, flat).view(
-                S, N, *store.shape[2:]
+                *u_SN.shape, *store.shape[2:]
             )
             for name, store in self.data.items()
         }
@@ -118,7 +119,8 @@ class EpisodeReplay:
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, u_SN: torch.Tensor) -> dict[str, torch.Tensor]:
-        """N episodes per seed, ``(S, N, L, ...)``, and their ``length`` ``(S, N)``."""
+        """N episodes per seed, ``(S, N, L, ...)``, and their ``length`` ``(S, N)``
+        (``u_GSN``: G batches at once, ``(G, S, N, ...)``)."""
         assert self.size > 0, "sampling from an empty replay memory"
         idx_SN = torch.clamp((u_SN * self.size).long(), max=self.size - 1)
         rows_S1 = torch.arange(self.n_seeds).unsqueeze(1)

@@ -199,8 +199,9 @@ class Trainer:
             buffers = self.collector.buffers
             recurrent = self.learner.net.recurrent
             self.replay.add(buffers.episode() if recurrent else buffers.transitions(), length_S)
-            for u_SN in picks_GSN:
-                loss_S += self.learner.update(self.replay.sample(u_SN))
+            batches_G = self.replay.sample(picks_GSN) if len(picks_GSN) else {}
+            for g in range(len(picks_GSN)):
+                loss_S += self.learner.update({name: v[g] for name, v in batches_G.items()})
         self._check_finite(loss_S)
         self.episode += 1
         if self.episode % self.config.learner.target_every == 0:  # type: ignore[operator]
