@@ -144,3 +144,23 @@ EXPERIMENTS: dict[str, Experiment] = {
         ),
     )
 }
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Experiments set side by side in one figure, ``figures/compare_NAME.png``: the share
+    of seeds at the solver's optimum (as in the report's success rate) over training."""
+
+    name: str
+    title: str
+    runs: tuple[str, ...]
+    """Experiment ids, the baseline first."""
+
+
+COMPARISONS: tuple[Comparison, ...] = (
+    Comparison("drc_rm", "DRC-RM", ("drc_rm-vdn", "drc_rm-c")),  # the claim: RA-VDN is faster
+    Comparison("rc_bc", "RC-BC", ("rc_bc-vdn", "rc_bc-b")),
+    Comparison("switch4", "Switch-4", ("switch4-i", "switch4-i-frozen")),
+)
+"""The comparisons a reader of the paper looks for; a report draws each one whose runs all
+have per-seed greedy test returns (``curves.json``'s ``test_per_seed``)."""

@@ -1,4 +1,5 @@
-"""Tables and figures from finished runs: ``results.json``, ``results.md`` and one PNG each.
+"""Tables and figures from finished runs: ``results.json``, ``results.md``, one PNG each
+and the comparisons' PNGs (``experiments.COMPARISONS``).
 
 The exact solver is the referee: every experiment's final greedy outcome is set
 beside the optimum its graph implies and the paper's number, and a seed counts
@@ -20,7 +21,7 @@ import numpy as np
 
 from relnet_envs.solver import JointModel, enumerate_states, solve
 from relnet_marl.envs import make_core, resolve_config
-from relnet_marl.experiments import EXPERIMENTS, Experiment
+from relnet_marl.experiments import COMPARISONS, EXPERIMENTS, Comparison, Experiment
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.rundir import write_atomic
 
@@ -56,20 +57,43 @@ def optimal_outcomes(
     return solve(model, weights, gamma=config.learner.gamma).outcomes
 
 
+def at_optimum(
+    exp: Experiment, returns: dict[str, Any], optima: Sequence[dict[str, float]]
+) -> np.ndarray:
+    """Whether each greedy outcome is optimal: ``returns`` maps every agent to its returns,
+    an array of any shape (one entry per seed, or per seed and test); the result has that
+    shape. An outcome is optimal when it is one of ``optima`` (VDN: when its collective
+    reward is the optimal collective reward); a missing return (None or NaN: a failed
+    seed) never is."""
+    agents = list(returns)
+    values = np.stack([np.array(returns[a], dtype=float) for a in agents], axis=-1)  # (..., A)
+    targets = np.array([[o[a] for a in agents] for o in optima])  # (O, A)
+    if exp.is_vdn:
+        hits = np.abs(values.sum(-1)[..., None] - targets.sum(1)) < _TOL
+    else:
+        hits = (np.abs(values[..., None, :] - targets) < _TOL).all(axis=-1)
+    return hits.any(axis=-1)
+
+
 def success_rate(
     exp: Experiment, final: dict[str, dict[str, Any]], optima: Sequence[dict[str, float]]
 ) -> float:
     """Share of seeds whose final greedy outcome is optimal (VDN: optimal collective reward)."""
-    agents = list(final)
-    per_seed = np.array(  # (S, A); a failed seed (None) is never a success
-        [[np.nan if v is None else v for v in final[a]["per_seed"]] for a in agents], dtype=float
-    ).T
-    targets = np.array([[o[a] for a in agents] for o in optima])
-    if exp.is_vdn:
-        hits = np.abs(per_seed.sum(1)[:, None] - targets.sum(1)[None, :]) < _TOL
-    else:
-        hits = (np.abs(per_seed[:, None, :] - targets[None, :, :]) < _TOL).all(axis=2)
-    return float(hits.any(axis=1).mean())
+    return float(at_optimum(exp, {a: v["per_seed"] for a, v in final.items()}, optima).mean())
+
+
+def share_at_optimum(
+    exp: Experiment, data: dict[str, Any], optima: Sequence[dict[str, float]]
+) -> list[float] | None:
+    """Per greedy test of ``curves.json``'s ``data`` (at ``data["test_episodes"]``), the
+    share of seeds whose outcome is optimal, as in ``success_rate``; None if the data has
+    no per-seed test returns (curves written before they were kept)."""
+    per_seed = data.get("test_per_seed")
+    if not per_seed:
+        return None
+    agents = list(next(iter(per_seed.values())))
+    returns = {a: [seed[a] for seed in per_seed.values()] for a in agents}  # (S, T) each
+    return at_optimum(exp, returns, optima).mean(axis=0).tolist()
 
 
 def experiment_result(exp: Experiment, summary: dict[str, Any], cache: dict) -> dict[str, Any]:
@@ -131,13 +155,9 @@ def markdown(results: Iterable[dict[str, Any]]) -> str:
         lines += ["| agents | method, graph | red | blue | green | yellow | optimum | success |"]
         lines += ["|---|---|---|---|---|---|---|---|"]
         for r in switch:
-            if r["id"].endswith("-vdn"):
-                method = "VDN"
-            else:
-                method = f"{'frozen ' if r['freeze'] else ''}RA-VDN ({r['graph']})"
             cells = " | ".join(_cell(r, a) for a in ("red", "blue", "green", "yellow"))
             rate = f"{r['success_rate']:.0%}"
-            lines.append(f"| {r['n_agents']} | {method} | {cells} | {_optimum(r)} | {rate} |")
+            lines.append(f"| {r['n_agents']} | {method(r)} | {cells} | {_optimum(r)} | {rate} |")
         lines.append("")
     lines += [
         "*optimum*: the exact solver's outcome under the experiment's graph (gamma 0.99);",
@@ -149,26 +169,41 @@ def markdown(results: Iterable[dict[str, Any]]) -> str:
 
 
 def _read_metrics(path: Path, agents: Sequence[str]):
-    """``(episodes, train_EA, test_episodes, test_TA)`` of one seed's metrics CSV."""
+    """``(episodes, train_EA, test_episodes, test_TA)`` of one seed's metrics CSV; a test
+    from the seed's first non-finite loss on (where the trainer marks it failed) is NaN."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     episodes = np.array([int(r["episode"]) for r in rows])
     train = np.array([[float(r[f"train_{a}"]) for a in agents] for r in rows])
-    tested = [r for r in rows if r[f"test_{agents[0]}"] != ""]
-    test_eps = np.array([int(r["episode"]) for r in tested])
-    test = np.array([[float(r[f"test_{a}"]) for a in agents] for r in tested])
+    failed = np.logical_or.accumulate([not math.isfinite(float(r["loss"])) for r in rows])
+    tested = [i for i, r in enumerate(rows) if r[f"test_{agents[0]}"] != ""]
+    test_eps = episodes[tested]
+    test = np.array([[float(rows[i][f"test_{a}"]) for a in agents] for i in tested])
+    test[failed[tested]] = np.nan
     return episodes, train, test_eps, test
 
 
+def _compact(values: np.ndarray) -> list[float | int | None]:
+    """Greedy returns for ``curves.json``: to 4 decimals (the worlds' rewards are whole or
+    tenths), whole numbers as ints, a failed seed's (NaN) as None."""
+    return [
+        None if not math.isfinite(v) else int(v) if v.is_integer() else v
+        for v in np.round(values, 4).tolist()
+    ]
+
+
 def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
-    """The figure's data, from the seeds' metrics: per agent, the training reward's
+    """The figures' data, from the seeds' metrics: per agent, the training reward's
     50-episode moving average as mean and 95% half-width over seeds (at most ~500
-    points), and the greedy test reward's mean over seeds.
+    points), the greedy test reward's mean over seeds, and each seed's greedy test
+    returns (``test_per_seed``: seed -> agent -> one per test episode; None once the
+    seed has failed), from which the share of seeds at the optimum follows at every test.
 
     Written to ``curves.json`` beside the metrics, so a run directory keeps its figure
     when the (large) metrics files are not kept -- as in the committed results. It also
     keeps each seed's SHA-256 of its metrics file, which a rerun of the experiment (the
-    same seeds) must reproduce exactly.
+    same seeds) must reproduce exactly. Without the metrics, the ``curves.json`` there is
+    read as it is (one written before ``test_per_seed`` was kept has no such field).
     """
     path = run_dir / "curves.json"
     agents, seeds = list(result["final"]), result["seeds"]
@@ -195,6 +230,10 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
         "train_mean": {},
         "train_ci95": {},
         "test_mean": {},
+        "test_per_seed": {
+            str(seed): {a: _compact(s[3][:, i]) for i, a in enumerate(agents)}
+            for seed, s in zip(seeds, series, strict=True)
+        },
     }
     for i, agent in enumerate(agents):
         smooth = smooth_SEA[:, keep, i]
@@ -203,17 +242,35 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
         data["train_ci95"][agent] = np.round(half, 4).tolist()
         data["test_mean"][agent] = np.round(np.stack([s[3][:, i] for s in series]).mean(0), 4)
         data["test_mean"][agent] = data["test_mean"][agent].tolist()
-    write_atomic(path, (json.dumps(data) + "\n").encode())
+    write_atomic(path, (json.dumps(data, separators=(",", ":")) + "\n").encode())
     return data
 
 
-def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
-    """The paper's figure style: per agent, the training reward over episodes as a band over
-    seeds (mean ± 95% CI of a 50-episode moving average) and the greedy test reward as a line."""
+def _pyplot():
     import matplotlib  # plotting is only needed for reports
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    """Write the figure as ``path`` whole (via a temporary file), and close it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp)
+    _pyplot().close(fig)
+    tmp.replace(path)
+
+
+def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
+    """The paper's figure style: per agent, the training reward over episodes as a band over
+    seeds (mean ± 95% CI of a 50-episode moving average) and the greedy test reward's mean
+    over seeds as a line."""
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     agents = list(result["final"])
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
@@ -229,23 +286,91 @@ def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
             marker=".",
             label=agent,
         )
+    styles = [
+        Patch(color="grey", alpha=0.35, lw=0, label="training (mean ± 95% CI over seeds)"),
+        Line2D([], [], color="grey", lw=1.6, marker=".", label="greedy test (mean over seeds)"),
+    ]
+    handles = ax.get_legend_handles_labels()[0] + styles
     ax.set_xlabel("episode")
     ax.set_ylabel("individual reward")
-    ax.set_title(f"{result['id']}: bands = training reward, lines = greedy test reward")
-    ax.legend(loc="lower right", ncols=len(agents), fontsize=8)
+    ax.set_title(f"{result['id']}: training reward (bands) and greedy test reward (lines)")
+    ax.legend(handles=handles, loc="lower right", ncols=2, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    _save(fig, path)
+
+
+def method(result: dict[str, Any]) -> str:
+    """The experiment's method as the tables name it: ``VDN``, ``RA-VDN (b)``, ``frozen ...``."""
+    if result["id"].endswith("-vdn"):
+        return "VDN"
+    return f"{'frozen ' if result['freeze'] else ''}RA-VDN ({result['graph']})"
+
+
+def comparison_series(
+    comparison: Comparison,
+    curves_by_id: dict[str, dict[str, Any]],
+    results_by_id: dict[str, dict[str, Any]],
+) -> dict[str, tuple[list[int], list[float]]] | None:
+    """Per experiment of ``comparison``, its greedy tests' episodes and the share of its
+    seeds at the solver's optimum at each (``share_at_optimum``); None unless every one
+    of them is reported and has per-seed test returns."""
+    series = {}
+    for exp_id in comparison.runs:
+        if exp_id not in curves_by_id or exp_id not in results_by_id:
+            return None
+        data = curves_by_id[exp_id]
+        share = share_at_optimum(EXPERIMENTS[exp_id], data, results_by_id[exp_id]["optimal_all"])
+        if share is None:
+            return None
+        series[exp_id] = (data["test_episodes"], share)
+    return series
+
+
+def comparison_figure(
+    comparison: Comparison,
+    series: dict[str, tuple[list[int], list[float]]],
+    results_by_id: dict[str, dict[str, Any]],
+    path: Path,
+) -> None:
+    """One line per experiment of ``comparison``: the share of its seeds at the solver's
+    optimum at each greedy test over training (``comparison_series``)."""
+    plt = _pyplot()
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    for k, (exp_id, (episodes, share)) in enumerate(series.items()):
+        result = results_by_id[exp_id]
+        label = f"{method(result)}: {exp_id} ({len(result['seeds'])} seeds)"
+        style = {"lw": 3.2, "alpha": 0.55} if k == 0 else {"lw": 1.3}  # the baseline under
+        (line,) = ax.plot(episodes, share, drawstyle="steps-post", label=label, **style)
+        for entry in result["freeze"]:  # "yellow@1000": frozen after episode 1000
+            agent, _, at = entry.partition("@")
+            ax.axvline(int(at), color=line.get_color(), ls=":", lw=1.2)
+            ax.annotate(f" {agent} frozen", (int(at), 1.0), color=line.get_color(), fontsize=8)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel("episode (greedy test)")
+    ax.set_ylabel("share of seeds at the optimum")
+    vdn = any(EXPERIMENTS[exp_id].is_vdn for exp_id in series)
+    rule = (
+        "VDN: the optimal collective reward; RA-VDN: its graph's" if vdn else "each run's graph's"
+    )
+    ax.set_title(
+        f"{comparison.title}: share of seeds whose greedy outcome is the solver's optimum\n"
+        f"({rule} optimal outcome)",
+        fontsize=10,
+    )
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
 
 
 def build_report(
     out_dir: Path, ids: Sequence[str] | None = None, errors: dict[str, str] | None = None
 ) -> list[dict[str, Any]]:
-    """Write ``results.json``, ``results.md`` and ``figures/ID.png`` from ``out_dir/runs``.
+    """Write ``results.json``, ``results.md`` and ``figures/ID.png`` from ``out_dir/runs``,
+    and ``figures/compare_NAME.png`` for each of ``COMPARISONS`` whose runs all have
+    per-seed test returns.
 
     ``ids`` limits the report to those experiments (default: every run in the
     directory); ``errors`` gives the reason for experiments known to have failed.
@@ -260,6 +385,7 @@ def build_report(
     ordered = [i for i in EXPERIMENTS if i in ids]
     cache: dict = {}
     results, failures = [], []
+    curves_by_id: dict[str, dict[str, Any]] = {}
     for exp_id in ordered:
         run_dir = runs / exp_id
         try:
@@ -268,8 +394,15 @@ def build_report(
             failures.append({"id": exp_id, "error": errors.get(exp_id, str(exc))})
             continue
         result = experiment_result(EXPERIMENTS[exp_id], summary, cache)
-        figure(curves(run_dir, result), result, out_dir / "figures" / f"{exp_id}.png")
+        data = curves_by_id[exp_id] = curves(run_dir, result)
+        figure(data, result, out_dir / "figures" / f"{exp_id}.png")
         results.append(result)
+    by_id = {r["id"]: r for r in results}
+    for comparison in COMPARISONS:
+        series = comparison_series(comparison, curves_by_id, by_id)
+        if series is not None:
+            path = out_dir / "figures" / f"compare_{comparison.name}.png"
+            comparison_figure(comparison, series, by_id, path)
     payload = {"experiments": results, "failed": failures}
     write_atomic(out_dir / "results.json", (json.dumps(payload, indent=2) + "\n").encode())
     text = markdown(results)
