@@ -4,10 +4,9 @@ Each id names one setting: a world, a relational graph, a mixer, an episode budg
 and a freeze schedule; everything else is the env's registry entry's measured
 defaults (``relnet_marl.envs``). ``x-vdn`` is VDN (graph a, d or h: self-loops only);
 the letter is the graph preset (``relnet graphs show b``). Budgets are the paper's
-where it names them, else the env's; switch3-g trains 20000 episodes (red, which
-must cross last on a weight of 0.2, was across in 9 seeds of 10 at 10,000, all 10 at
-20,000). The frozen experiment anneals over its first 500 episodes, then the frozen
-agent acts greedily and the others anneal again (see docs/ and the README).
+where it names them, else the env's (switch3-g: 20000, since red, which must cross
+last, learns it late). What each preset's settings rest on, and what every run
+gives: docs/reproduction.md.
 """
 
 from __future__ import annotations

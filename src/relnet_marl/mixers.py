@@ -149,18 +149,9 @@ class BoundedQMixer(QMixer):
     over the mixing units on the second's, so ``0 < dQ_tot / dQ_i < 1`` (ELU's slope is
     at most 1); same networks, initialisation and monotonicity as ``qmix`` otherwise.
 
-    Why: on Switch-2 (full observability, target copies every 20 episodes) reference
-    QMIX reaches the optimum in no seed of four within 3000 episodes, while this variant
-    does in all four (tests/test_marl_learning.py). Measured cause: ``V(s)`` and the
-    first layer's bias absorb the large negative team value while the slope
-    ``dQ_tot / dQ_i`` grows to 5-15, so the 0.1-0.3 differences between an agent's
-    Q-values that decide who waits in the corridor drown, and the agents deadlock.
-    Bounding the slope keeps the agents' Q-values on the team value's scale. Tried for
-    reference QMIX without reaching the optimum in every seed: per-seed gradient clipping
-    at 10 (``learner.grad_clip``), double Q-learning (``learner.double_q``), both, both
-    with pymarl's RMSprop at lr 5e-4, batch 128,
-    learning rates 1e-4 to 1e-3, a mixer-only learning rate of 1e-4, hyper-network
-    output layers initialised 10x smaller, one-layer hyper-networks with ReLU mixing.
+    Why: reference QMIX's slope grows until the small Q-value differences that decide
+    who waits drown, and Switch-2 deadlocks; this variant learns it
+    (tests/test_marl_learning.py; the measurements: docs/training.md).
     """
 
     def positive(
