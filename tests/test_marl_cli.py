@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import re
+import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -184,3 +188,112 @@ def test_bad_seeds_are_one_line(capsys, tmp_path, text: str) -> None:
     err = capsys.readouterr().err.strip()
     assert err.startswith("relnet: error: --seeds")
     assert "\n" not in err
+
+
+def _parsers() -> dict[str, argparse.ArgumentParser]:
+    """The top-level parser ("relnet") and every subcommand's ("train", "graphs show")."""
+    from relnet_marl.cli import _build_parser
+
+    found = {"relnet": _build_parser()}
+
+    def walk(parser: argparse.ArgumentParser, prefix: str) -> None:
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for name, sub in action.choices.items():
+                    found[f"{prefix}{name}"] = sub
+                    walk(sub, f"{prefix}{name} ")
+
+    walk(found["relnet"], "")
+    return found
+
+
+PARSERS = sorted(_parsers())
+MARKUP = re.compile(r"`|:[a-z]+:|\*\*")
+
+
+def test_every_subcommand_has_a_parser() -> None:
+    from relnet_marl.cli import COMMANDS
+
+    assert set(COMMANDS) | {"relnet", "graphs list", "graphs show"} == set(PARSERS)
+
+
+@pytest.mark.parametrize("name", PARSERS)
+def test_help_is_plain_text(name: str) -> None:
+    """Docstrings become help without their reST markup (issue 18)."""
+    text = _parsers()[name].format_help()
+    assert not MARKUP.search(text), MARKUP.search(text)
+
+
+@pytest.mark.parametrize("name", PARSERS)
+def test_help_shows_an_example(name: str) -> None:
+    text = _parsers()[name].format_help()
+    command = "relnet" if name == "relnet" else f"relnet {name}"
+    assert re.search(rf"^\s+{command}(\s|$)", text, re.MULTILINE), text
+
+
+def test_train_help_lists_every_config_key() -> None:
+    from relnet_marl.config import TrainConfig
+
+    text = _parsers()["train"].format_help()
+    keys = TrainConfig().to_dict()
+    for section, values in keys.items():
+        for key in values:
+            assert f"  {section}.{key} = " in text
+
+
+def _help_examples() -> list[str]:
+    """Every example command printed by some --help (each once)."""
+    examples: dict[str, None] = {}
+    for parser in _parsers().values():
+        help_text = parser.format_help()
+        section = help_text.partition("\nexamples:\n")[2].partition("\n\n")[0]
+        for line in section.splitlines():
+            if line.strip().startswith("relnet "):
+                examples[line.strip()] = None
+    return list(examples)
+
+
+@pytest.mark.parametrize("example", _help_examples())
+def test_help_examples_parse(example: str) -> None:
+    """Each example is a valid command: it parses, and a train example's experiment id and
+    --set keys resolve to a config."""
+    from relnet_marl.cli import _build_parser, _train_config
+
+    argv = shlex.split(example)[1:]
+    if "--help" in argv:
+        with pytest.raises(SystemExit) as exit_:
+            _build_parser().parse_args(argv)
+        assert exit_.value.code == 0
+        return
+    args = _build_parser().parse_args(argv)
+    if args.command == "train":
+        _train_config(args)
+
+
+QUICK = ("relnet graphs", "relnet solve", "relnet reproduce --list")
+
+
+@pytest.mark.parametrize("example", [e for e in _help_examples() if e.startswith(QUICK)])
+def test_quick_help_examples_run(capsys, monkeypatch, example: str) -> None:
+    """The examples that neither train nor write files run as printed (from the checkout)."""
+    if "mpe2" in example:
+        pytest.importorskip("mpe2")
+    monkeypatch.chdir(Path(__file__).parents[1])
+    assert main(shlex.split(example)[1:]) == 0, capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("doc", "text"),
+    [
+        ("``relnet``: train", "relnet: train"),
+        ("see `relnet reproduce --list`", "see relnet reproduce --list"),
+        ("bounded so ``dQ_tot / dQ_i < 1``", "bounded so dQ_tot / dQ_i < 1"),
+        (":class:`TrainConfig`, :func:`~relnet_marl.envs.make_env`", "TrainConfig, make_env"),
+        (":ref:`the graphs <graphs>`", "the graphs"),
+        ("**exact** and *optimal*, but 2 * 3 * 4", "exact and optimal, but 2 * 3 * 4"),
+    ],
+)
+def test_plain_text_drops_markup(doc: str, text: str) -> None:
+    from relnet_marl.config import plain_text
+
+    assert plain_text(doc) == text

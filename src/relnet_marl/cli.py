@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import argparse
 import functools
+import inspect
 import json
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import NoReturn
@@ -24,6 +26,7 @@ from relnet_marl.config import (
     describe_keys,
     first_line,
     load_config_file,
+    plain_text,
 )
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
 
@@ -81,14 +84,142 @@ def _seeds(text: str) -> str:
     return ",".join(map(str, seeds))
 
 
+# What each command's --help shows under "examples:" (tests/test_marl_cli.py parses
+# every line; "relnet graphs" gets those of its two subcommands).
+EXAMPLES = {
+    "relnet": [
+        (
+            "the paper's Switch-2 experiment with graph (b): 10 seeds, about 6 minutes",
+            "relnet train --experiment switch2-b --seeds 10 --out runs/switch2_b",
+        ),
+        (
+            "the exact optimum of Switch-3 under graph (g)",
+            "relnet solve --env switch --n-agents 3 --graph g --json",
+        ),
+        ("every command's options and examples", "relnet train --help"),
+    ],
+    "train": [
+        (
+            "a paper experiment's preset (relnet reproduce --list names them), seeds 0-9",
+            "relnet train --experiment switch2-b --seeds 10 --out runs/switch2_b",
+        ),
+        (
+            "the same command again after an interruption",
+            "relnet train --experiment switch2-b --seeds 10 --out runs/switch2_b --resume",
+        ),
+        (
+            "ten more seeds of it, 10 to 19",
+            "relnet train --experiment switch2-b --seeds 10-19 --out runs/switch2_b_more",
+        ),
+        (
+            "a setting of your own: ResourceGrid rc, graph (c), 5 seeds",
+            "relnet train --env resource_grid --scenario rc --graph c --seeds 5 --out runs/rc_c",
+        ),
+        (
+            "any PettingZoo env (here MPE's, pip install mpe2), with its keyword arguments",
+            "relnet train --env mpe2.simple_spread_v4 --env-arg N=3 --seeds 10 --out runs/spread",
+        ),
+        (
+            "recurrent agents and double Q-learning, by config keys",
+            "relnet train --env switch --graph b --set network.kind=gru"
+            " --set learner.double_q=true --out runs/b_gru",
+        ),
+    ],
+    "eval": [
+        (
+            "mean greedy return per seed over 100 episodes, with 95% CIs",
+            "relnet eval runs/switch2_b --episodes 100",
+        ),
+        (
+            "an animation of seed 0's greedy episode",
+            "relnet eval runs/switch2_b --render switch2_b.gif",
+        ),
+    ],
+    "graphs list": [("the registered graphs and their reward weights", "relnet graphs list")],
+    "graphs show": [
+        (
+            "graph (g)'s matrix, checked against Switch with 3 agents",
+            "relnet graphs show g --env switch --env-arg n_agents=3",
+        ),
+        (
+            "a graph file against an env's agents (in a checkout, with mpe2)",
+            "relnet graphs show benchmarks/graphs/simple_spread_a0_cares_a1.json"
+            " --env mpe2.simple_spread_v4",
+        ),
+    ],
+    "solve": [
+        (
+            "Switch-3's optimal outcome under graph (g)",
+            "relnet solve --env switch --n-agents 3 --graph g --json",
+        ),
+        (
+            "ResourceGrid rc_bc with explicit reward weights",
+            "relnet solve --env resource_grid --scenario rc_bc --weights 1,1",
+        ),
+    ],
+    "reproduce": [
+        ("the experiments of the paper's Tables I and II", "relnet reproduce --list"),
+        (
+            "two of them, 10 seeds each, then their tables and figures",
+            "relnet reproduce switch2-b rc-c --seeds 10 --out results/mine",
+        ),
+        (
+            "a quick preview: 2 seeds, 20 episodes",
+            "relnet reproduce rc-c --seeds 2 --episodes 20 --out /tmp/preview",
+        ),
+    ],
+    "report": [
+        (
+            "rebuild results.md, results.json and figures/ from the committed runs",
+            "relnet report results/paper",
+        ),
+    ],
+}
+
+
+def _examples(*commands: str) -> str:
+    """The "examples:" section of an epilog: each example's comment, then the command."""
+    lines = ["examples:"]
+    for command in commands:
+        for comment, example in EXAMPLES[command]:
+            lines += [f"  # {comment}", f"  {example}"]
+    return "\n".join(lines)
+
+
+def _description(doc: str) -> str:
+    """A docstring as a --help description: plain text, each paragraph wrapped."""
+    paragraphs = inspect.cleandoc(plain_text(doc)).split("\n\n")
+    return "\n\n".join(textwrap.fill(" ".join(p.split()), 79) for p in paragraphs)
+
+
+def _command(sub: argparse._SubParsersAction, name: str, text: str, **kwargs) -> _Parser:
+    """A subcommand whose --help starts with ``text`` and ends with its examples."""
+    epilog = _examples(*kwargs.pop("examples", [name]))
+    if "epilog" in kwargs:
+        epilog += "\n\n" + kwargs.pop("epilog")
+    return sub.add_parser(
+        name,
+        help=text,
+        description=text[0].upper() + text[1:] + ".",
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        **kwargs,
+    )
+
+
 def _build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="relnet", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="relnet",
+        description=_description(__doc__),
+        epilog=_examples("relnet"),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    train = sub.add_parser(
+    train = _command(
+        sub,
         "train",
-        help="train a population of seeds",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        "train a population of seeds",
         epilog="config keys for --set (and for --config files, as nested sections):\n"
         + describe_keys(),
     )
@@ -104,7 +235,7 @@ def _build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--experiment",
         metavar="ID",
-        help="start from a paper experiment's preset (see `relnet reproduce --list`)",
+        help="start from a paper experiment's preset (see relnet reproduce --list)",
     )
     train.add_argument(
         "--seeds", help="N (seeds 0..N-1), or a comma list of seeds and ranges: 7, / 10-19 / 0,5-7"
@@ -132,22 +263,29 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    ev = sub.add_parser("eval", help="greedy episodes from a run directory's checkpoint")
+    ev = _command(sub, "eval", "greedy episodes from a run directory's checkpoint")
     ev.add_argument("run_dir")
     ev.add_argument("--episodes", type=int, default=1, help="greedy episodes per seed (default 1)")
     ev.add_argument("--render", metavar="OUT.gif", help="save an animation of seed 0's episode")
 
-    graphs = sub.add_parser("graphs", help="list or show relational graphs")
+    graphs = _command(
+        sub, "graphs", "list or show relational graphs", examples=["graphs list", "graphs show"]
+    )
     gsub = graphs.add_subparsers(dest="graphs_command", required=True, parser_class=_Parser)
-    gsub.add_parser("list", help="registered graph names")
-    show = gsub.add_parser("show", help="a graph's matrix and each agent's reward weight")
+    _command(gsub, "list", "registered graph names", examples=["graphs list"])
+    show = _command(
+        gsub,
+        "show",
+        "a graph's matrix and each agent's reward weight",
+        examples=["graphs show"],
+    )
     show.add_argument("graph", metavar="NAME|FILE")
     show.add_argument("--env", metavar="SPEC", help="check the graph against this env's agents")
     show.add_argument(
         "--env-arg", action="append", default=[], metavar="KEY=VALUE", help="env keyword argument"
     )
 
-    solve = sub.add_parser("solve", help="exact optimum of a world under a weighted team reward")
+    solve = _command(sub, "solve", "exact optimum of a world under a weighted team reward")
     solve.add_argument("--env", default="switch", help="an env with a vectorised core")
     solve.add_argument("--n-agents", type=int, help="Switch: number of agents (2-4)")
     solve.add_argument("--scenario", help="ResourceGrid scenario, e.g. rc")
@@ -160,16 +298,20 @@ def _build_parser() -> argparse.ArgumentParser:
     solve.add_argument("--gamma", type=float, default=0.99)
     solve.add_argument("--json", action="store_true", help="print JSON")
 
-    rep = sub.add_parser("reproduce", help="run the paper's experiments, then write the report")
+    rep = _command(sub, "reproduce", "run the paper's experiments, then write the report")
     rep.add_argument("ids", nargs="*", metavar="ID", help="experiment ids (default: all)")
-    rep.add_argument("--seeds", default="10", help="N (seeds 0..N-1) or a comma list")
+    rep.add_argument(
+        "--seeds",
+        default="10",
+        help="N (seeds 0..N-1, default 10), or a comma list of seeds and ranges: 7, / 10-19",
+    )
     rep.add_argument("--out", default="results/paper", help="output directory")
     rep.add_argument("--backend", default="local", help="local (default) or ray")
     rep.add_argument("--address", help="ray: address of a running cluster to join")
     rep.add_argument("--episodes", type=int, help="override every budget (previews, smoke tests)")
     rep.add_argument("--list", action="store_true", help="list the experiments and exit")
 
-    report = sub.add_parser("report", help="rebuild tables and figures from finished runs")
+    report = _command(sub, "report", "rebuild tables and figures from finished runs")
     report.add_argument("dirs", nargs="+", metavar="DIR", help="reproduce output directories")
     return parser
 

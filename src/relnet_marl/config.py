@@ -13,6 +13,7 @@ import dataclasses
 import inspect
 import itertools
 import json
+import re
 import textwrap
 import types
 import typing
@@ -373,8 +374,33 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def describe_keys() -> str:
-    """Every ``section.key``, its default and its docstring: the help for ``--set``."""
+_ROLE = re.compile(r":[\w.+-]+:`([^`<]*?)\s*(?:<[^`>]*>)?`")
+_CODE = re.compile(r"(`+)(.+?)\1", re.DOTALL)
+_STRONG = re.compile(r"\*\*(\S(?:.*?\S)?)\*\*", re.DOTALL)
+_EMPHASIS = re.compile(r"(?<![\w*])\*(\S(?:[^*]*?\S)?)\*(?![\w*])")
+
+
+def _role_text(match: re.Match[str]) -> str:
+    target = match.group(1)
+    return target[1:].rpartition(".")[2] if target.startswith("~") else target
+
+
+def plain_text(doc: str) -> str:
+    """Docstring text as the command line shows it: without reST/Markdown markup.
+
+    ``:role:`x``` becomes ``x`` (``:role:`~a.b``` ``b``, ``:role:`text <target>```
+    ``text``), double and single backticks are dropped around their contents, and
+    ``**x**`` / ``*x*`` become ``x``; everything else is kept.
+    """
+    text = _ROLE.sub(_role_text, doc)
+    text = _CODE.sub(r"\2", text)
+    text = _STRONG.sub(r"\1", text)
+    return _EMPHASIS.sub(r"\1", text)
+
+
+def describe_keys(width: int = 88) -> str:
+    """Every ``section.key``, its default and its docstring (as plain text, wrapped to
+    ``width`` columns): the help for ``--set``."""
     lines = []
     default = TrainConfig()
     for section in _sections():
@@ -384,7 +410,14 @@ def describe_keys() -> str:
             value = getattr(sub, f.name)
             shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
             shown = "(unset)" if value is None else shown
-            lines.append(f"  {section}.{f.name} = {shown}\n      {docs.get(f.name, '')}")
+            doc = textwrap.fill(
+                plain_text(docs.get(f.name, "")),
+                width,
+                initial_indent=" " * 6,
+                subsequent_indent=" " * 6,
+                break_on_hyphens=False,
+            )
+            lines.append(f"  {section}.{f.name} = {shown}\n{doc}")
     return "\n".join(lines)
 
 
