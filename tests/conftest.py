@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import itertools
 
 from relnet_envs.resource_grid.scenarios import SCENARIOS
@@ -53,3 +54,20 @@ def interrupted_then_resumed(argv: list[str], kill_after: int, monkeypatch, caps
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 0
     return capsys.readouterr().err
+
+
+def cli_parsers() -> dict[str, argparse.ArgumentParser]:
+    """The ``relnet`` parser and each subcommand's, by the command that opens it
+    (``"relnet"``, ``"relnet train"``, ``"relnet graphs show"``)."""
+    from relnet_marl.cli import _build_parser
+
+    found = {"relnet": _build_parser()}
+    pending = list(found.items())
+    while pending:
+        name, parser = pending.pop()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    found[f"{name} {sub_name}"] = sub
+                    pending.append((f"{name} {sub_name}", sub))
+    return found

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import re
 import shlex
@@ -13,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from relnet_marl.cli import main
+from tests.conftest import cli_parsers
 
 SMALL = ["--episodes", "3", "--seeds", "2", "--no-progress", "--set", "network.hidden=16,16"]
 
@@ -190,51 +190,34 @@ def test_bad_seeds_are_one_line(capsys, tmp_path, text: str) -> None:
     assert "\n" not in err
 
 
-def _parsers() -> dict[str, argparse.ArgumentParser]:
-    """The top-level parser ("relnet") and every subcommand's ("train", "graphs show")."""
-    from relnet_marl.cli import _build_parser
-
-    found = {"relnet": _build_parser()}
-
-    def walk(parser: argparse.ArgumentParser, prefix: str) -> None:
-        for action in parser._actions:
-            if isinstance(action, argparse._SubParsersAction):
-                for name, sub in action.choices.items():
-                    found[f"{prefix}{name}"] = sub
-                    walk(sub, f"{prefix}{name} ")
-
-    walk(found["relnet"], "")
-    return found
-
-
-PARSERS = sorted(_parsers())
+PARSERS = sorted(cli_parsers())
 MARKUP = re.compile(r"`|:[a-z]+:|\*\*")
 
 
 def test_every_subcommand_has_a_parser() -> None:
     from relnet_marl.cli import COMMANDS
 
-    assert set(COMMANDS) | {"relnet", "graphs list", "graphs show"} == set(PARSERS)
+    commands = {f"relnet {c}" for c in [*COMMANDS, "graphs list", "graphs show"]}
+    assert commands | {"relnet"} == set(PARSERS)
 
 
 @pytest.mark.parametrize("name", PARSERS)
 def test_help_is_plain_text(name: str) -> None:
     """Docstrings become help without their reST markup (issue 18)."""
-    text = _parsers()[name].format_help()
+    text = cli_parsers()[name].format_help()
     assert not MARKUP.search(text), MARKUP.search(text)
 
 
 @pytest.mark.parametrize("name", PARSERS)
 def test_help_shows_an_example(name: str) -> None:
-    text = _parsers()[name].format_help()
-    command = "relnet" if name == "relnet" else f"relnet {name}"
-    assert re.search(rf"^\s+{command}(\s|$)", text, re.MULTILINE), text
+    text = cli_parsers()[name].format_help()
+    assert re.search(rf"^\s+{name}(\s|$)", text, re.MULTILINE), text
 
 
 def test_train_help_lists_every_config_key() -> None:
     from relnet_marl.config import TrainConfig
 
-    text = _parsers()["train"].format_help()
+    text = cli_parsers()["relnet train"].format_help()
     keys = TrainConfig().to_dict()
     for section, values in keys.items():
         for key in values:
@@ -244,7 +227,7 @@ def test_train_help_lists_every_config_key() -> None:
 def _help_examples() -> list[str]:
     """Every example command printed by some --help (each once)."""
     examples: dict[str, None] = {}
-    for parser in _parsers().values():
+    for parser in cli_parsers().values():
         help_text = parser.format_help()
         section = help_text.partition("\nexamples:\n")[2].partition("\n\n")[0]
         for line in section.splitlines():
