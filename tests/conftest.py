@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import itertools
 
 import pytest
@@ -65,3 +66,20 @@ def ray_session():
     ray.init(num_cpus=2, include_dashboard=False)
     yield ray
     ray.shutdown()
+
+
+def cli_parsers() -> dict[str, argparse.ArgumentParser]:
+    """The ``relnet`` parser and each subcommand's, by the command that opens it
+    (``"relnet"``, ``"relnet train"``, ``"relnet graphs show"``)."""
+    from relnet_marl.cli import _build_parser
+
+    found = {"relnet": _build_parser()}
+    pending = list(found.items())
+    while pending:
+        name, parser = pending.pop()
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for sub_name, sub in action.choices.items():
+                    found[f"{name} {sub_name}"] = sub
+                    pending.append((f"{name} {sub_name}", sub))
+    return found
