@@ -147,11 +147,28 @@ def update_floor(widths: list[int], stacks: int, batch: int, params: int) -> dic
         matmul += 2 * forward + weight_grad  # online and target forward, dW
         if layer > 0:
             matmul += best_time(lambda dy=dy, w=w, dx=dx: torch.bmm(dy, w.transpose(1, 2), out=dx))
+    adam_s = fused_adam_seconds(params)
+    return {"matmul_s": matmul, "adam_s": adam_s, "floor_s": matmul + adam_s}
+
+
+def fused_adam_seconds(params: int) -> float:
+    """One pass of torch's fused Adam kernel over ``params`` parameters (the kernel alone,
+    without ``Optimizer.step``'s bookkeeping: the floor, not what a step costs)."""
     flat = torch.zeros(params)
     flat.grad = torch.randn(params) * 1e-3
     adam = torch.optim.Adam([flat], lr=1e-3, fused=True)
-    adam_s = best_time(adam.step)
-    return {"matmul_s": matmul, "adam_s": adam_s, "floor_s": matmul + adam_s}
+    adam.step()  # creates the state
+    state = adam.state[flat]
+    moments, steps = ([state["exp_avg"]], [state["exp_avg_sq"]]), [state["step"]]
+
+    def kernel() -> None:
+        torch._fused_adam_(
+            [flat], [flat.grad], *moments, [], steps, amsgrad=False, lr=1e-3, beta1=0.9,
+            beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False, grad_scale=None,
+            found_inf=None,
+        )  # fmt: skip
+
+    return best_time(kernel)
 
 
 def run_workers(config: TrainConfig, workers: int) -> float:
