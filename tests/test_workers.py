@@ -6,6 +6,9 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -98,6 +101,50 @@ def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Pa
 def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--address", "h:6379", "--out", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"
+
+
+def _children(pid: int) -> list[int]:
+    tasks = Path(f"/proc/{pid}/task")
+    return [int(k) for t in tasks.iterdir() for k in (t / "children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, tmp_path):
+    """SIGKILL the ``relnet train --workers 2`` process itself: its workers must not go on
+    training into the run directory (an orphan would race the resumed run), and the
+    resumed run writes the bytes of one process."""
+    out = tmp_path / "run"
+    args = ["train", *ARGS, "--workers", "2", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "relnet_marl.cli", *args],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 300
+    while not (out / "workers" / "1" / "checkpoint.pt").exists():
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.monotonic() < deadline, "no checkpoint within 300 s"
+        time.sleep(0.05)
+    kids = _children(proc.pid)
+    workers = [k for k in kids if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]
+    assert workers, "no worker processes found"
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    deadline = time.monotonic() + 60
+    while any(_alive(k) for k in workers):
+        assert time.monotonic() < deadline, "the workers outlived their driver by 60 s"
+        time.sleep(0.1)
+    assert not (out / "summary.json").exists()
+    assert main([*args, "--resume"]) == 0
+    assert _files(out) == _files(one_process)
 
 
 def test_splits_and_merges() -> None:

@@ -121,6 +121,15 @@ EXAMPLES = {
             "relnet train --env mpe2.simple_spread_v4 --env-arg N=3 --seeds 10 --out runs/spread",
         ),
         (
+            "switch2-b's seeds over two worker processes (the same numbers, byte for byte)",
+            "relnet train --experiment switch2-b --seeds 10 --workers 2 --out runs/switch2_b2",
+        ),
+        (
+            "... or over two Ray tasks on a running cluster",
+            "relnet train --experiment switch2-b --seeds 10 --workers 2 --backend ray"
+            " --address HOST:6379 --out runs/switch2_b_ray",
+        ),
+        (
             "recurrent agents and double Q-learning, by config keys",
             "relnet train --env switch --graph b --set network.kind=gru"
             " --set learner.double_q=true --out runs/b_gru",

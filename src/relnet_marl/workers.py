@@ -18,10 +18,13 @@ system; a task whose worker died is retried from the files it was sent.
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import os
 import shutil
 import tempfile
+import threading
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -177,11 +180,27 @@ def part_dirs(run_dir: Path) -> list[Path]:
     return sorted((p for p in parts.iterdir() if p.name.isdigit()), key=lambda p: int(p.name))
 
 
+@functools.cache  # one watcher per process (a Ray worker runs many jobs)
+def _exit_with_parent() -> None:
+    """End this worker process once the process that started it is gone (killed with
+    SIGKILL, say): an orphaned worker would go on writing into the run directory while a
+    resumed run trains the same group again."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="relnet-parent-watch", daemon=True).start()
+
+
 def train_part(config: dict[str, Any], part_dir: str) -> int:
     """One group's training (a worker's job): from scratch, or resumed from the group's
     checkpoint; returns the episode it started from."""
     from relnet_marl.runner import Trainer
 
+    _exit_with_parent()
     trainer, resumed = Trainer.open(TrainConfig.from_dict(config), part_dir)
     start = trainer.episode
     trainer.train(part_dir, resume=resumed)
