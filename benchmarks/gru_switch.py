@@ -153,7 +153,7 @@ def main() -> None:
         if count != 1:
             raise SystemExit(f"{md_path} has no '## {label}.' section")
         print(f"{label}: {results[key]['seeds_at_optimum']}/10 at the optimum")
-    results_json.write_text(json.dumps(results, indent=1) + "\n")
+    results_json.write_text(json.dumps(results, indent=2) + "\n")
     md_path.write_text(md)
 
 
