@@ -98,6 +98,14 @@ def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Pa
     assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
 
 
+def test_a_split_run_shows_the_first_workers_progress(tmp_path, capfd) -> None:
+    args = [a for a in ARGS if a != "--no-progress"]
+    assert main(["train", *args, "--workers", "2", "--out", str(tmp_path / "run")]) == 0
+    err = capfd.readouterr().err
+    assert "40/40" in err  # the bar of worker 0 (from its own process), run to the end
+    assert err.count("40/40 [") == 1  # one bar, not one per worker
+
+
 def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--address", "h:6379", "--out", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"

@@ -401,7 +401,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
         )
         log = functools.partial(print, file=sys.stderr)
         summary = train_split(
-            config, out, args.resume, log, backend=args.backend, address=args.address
+            config,
+            out,
+            args.resume,
+            log,
+            backend=args.backend,
+            address=args.address,
+            progress=not args.no_progress,
         )
         print(_format_final(summary))
         return

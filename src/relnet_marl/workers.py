@@ -195,15 +195,16 @@ def _exit_with_parent() -> None:
     threading.Thread(target=watch, name="relnet-parent-watch", daemon=True).start()
 
 
-def train_part(config: dict[str, Any], part_dir: str) -> int:
+def train_part(config: dict[str, Any], part_dir: str, progress: bool = False) -> int:
     """One group's training (a worker's job): from scratch, or resumed from the group's
-    checkpoint; returns the episode it started from."""
+    checkpoint; returns the episode it started from. ``progress``: a progress bar on
+    stderr (the first group's: the groups run in step)."""
     from relnet_marl.runner import Trainer
 
     _exit_with_parent()
     trainer, resumed = Trainer.open(TrainConfig.from_dict(config), part_dir)
     start = trainer.episode
-    trainer.train(part_dir, resume=resumed)
+    trainer.train(part_dir, progress=progress, resume=resumed)
     return start
 
 
@@ -215,10 +216,11 @@ def train_split(
     job: Callable[[dict[str, Any], str], int] = train_part,
     backend: str = "local",
     address: str | None = None,
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Train ``config``'s population over ``run.workers`` processes (``backend`` local or
     ray) into ``run_dir``; returns the summary, byte for byte the one a single process
-    writes."""
+    writes. ``progress`` shows the first worker's progress bar (local backend)."""
     config, run_dir = resolve_config(config), Path(run_dir)
     saved = run_dir / "config.json"
     if saved.exists() and not resume:
@@ -237,8 +239,10 @@ def train_split(
     for k, seeds in enumerate(split_seeds(config.run.seeds, config.run.workers)):
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds, part.run.workers = seeds, 1
+        shows = progress and k == 0 and backend == "local" and job is train_part
+        fn = functools.partial(train_part, progress=True) if shows else job
         jobs[f"worker {k} (seeds {list(seeds)})"] = (
-            job,
+            fn,
             (part.to_dict(),),
             run_dir / "workers" / str(k),
         )
