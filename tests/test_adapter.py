@@ -280,6 +280,7 @@ def test_odd_env_trains_checkpoints_resumes_bit_identically_and_evaluates(
     env reset seeds and all."""
     base = ["train", "--env", ODD, "--seeds", "0,1", "--episodes", "20", "--no-progress"]
     base += ["--set", "run.checkpoint_every=5", "--set", "replay.batch_size=8"]
+    base += ["--workers", "1"]  # interrupted in this process
     full, cut = tmp_path / "full", tmp_path / "cut"
     assert main([*base, "--out", str(full)]) == 0
     err = interrupted_then_resumed([*base, "--out", str(cut)], 13, monkeypatch, capsys)

@@ -35,6 +35,8 @@ TRAIN = [
     "--set",
     "run.test_every=5",
     "--no-progress",
+    "--workers",  # in this process: these tests interrupt and patch it (split runs:
+    "1",  # tests/test_workers.py)
 ]
 
 

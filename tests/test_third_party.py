@@ -86,7 +86,7 @@ def test_third_party_envs_train_resume_and_evaluate(
     graph = tmp_path / "graph.json"
     edges = [[a, a, 1.0] for a in agents] + [[agents[0], agents[1], 0.5]]
     graph.write_text(json.dumps({"agents": agents, "edges": edges}))
-    base = ["train", "--env", spec, *args, "--seeds", "0,1", "--no-progress"]
+    base = ["train", "--env", spec, *args, "--seeds", "0,1", "--no-progress", "--workers", "1"]
     base += ["--set", "run.checkpoint_every=3", "--set", "run.test_episodes=2"]
     base += ["--set", "replay.batch_size=16", "--graph", str(graph)]
     full, cut = tmp_path / "full", tmp_path / "cut"

@@ -15,7 +15,13 @@ import pytest
 
 from relnet_marl.cli import main
 from relnet_marl.config import TrainConfig
-from relnet_marl.workers import merge_summaries, split_seeds, train_part, train_split
+from relnet_marl.workers import (
+    merge_summaries,
+    planned_workers,
+    split_seeds,
+    train_part,
+    train_split,
+)
 
 ARGS = ["--env", "switch", "--graph", "b", "--seeds", "0,1,2", "--episodes", "40"]
 ARGS += ["--set", "network.hidden=32,32", "--set", "run.checkpoint_every=10", "--no-progress"]
@@ -29,7 +35,8 @@ def _files(run: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def one_process(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("one") / "run"
-    assert main(["train", *ARGS, "--out", str(out)]) == 0
+    assert main(["train", *ARGS, "--workers", "1", "--out", str(out)]) == 0
+    assert not (out / "workers").exists()
     return out
 
 
@@ -93,7 +100,7 @@ def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Pa
     assert _files(out) == _files(one_process)
     # one Ray task, the whole population: the same bytes again
     out1 = tmp_path / "one_task"
-    assert main(["train", *ARGS, "--backend", "ray", "--out", str(out1)]) == 0
+    assert main(["train", *ARGS, "--workers", "1", "--backend", "ray", "--out", str(out1)]) == 0
     assert _files(out1) == _files(one_process)
     assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
 
@@ -171,3 +178,40 @@ def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--workers", "4", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert err == "relnet: error: run.workers must be in [1, 3] (one seed each at least)"
+
+
+def test_the_default_split_is_one_worker_per_core_and_seed(tmp_path, monkeypatch) -> None:
+    config = TrainConfig()
+    config.set("run.seeds", "0,1,2")
+    for cores, expected in ((1, 1), (2, 2), (8, 3)):
+        monkeypatch.setattr(os, "cpu_count", lambda cores=cores: cores)
+        assert planned_workers(config, tmp_path / "new", resume=False) == expected
+    monkeypatch.setattr(os, "cpu_count", lambda: None)
+    assert planned_workers(config, tmp_path / "new", resume=False) == 1
+    config.set("run.workers", 2)
+    assert planned_workers(config, tmp_path / "new", resume=False) == 2
+
+
+def test_a_resumed_run_keeps_its_split(one_process: Path, tmp_path, monkeypatch) -> None:
+    """Resuming on a machine with more cores (or with --workers) may not re-split a run:
+    each group's checkpoint holds its own seeds."""
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    config = TrainConfig()
+    config.set("run.seeds", "0,1,2")
+    assert planned_workers(config, one_process, resume=True) == 1  # trained in one process
+    split = tmp_path / "split"
+    (split / "workers" / "0").mkdir(parents=True)
+    (split / "workers" / "1").mkdir()
+    (split / "config.json").write_text("{}")
+    assert planned_workers(config, split, resume=True) == 2
+    config.set("run.workers", 3)
+    with pytest.raises(ValueError, match=r"was trained by 2 worker process\(es\): resume it"):
+        planned_workers(config, split, resume=True)
+
+
+def test_the_split_is_not_recorded_in_the_config(one_process: Path, tmp_path) -> None:
+    """config.json says what a run computes; one process and two write the same file."""
+    out = tmp_path / "run"
+    assert main(["train", *ARGS, "--workers", "2", "--out", str(out)]) == 0
+    assert (out / "config.json").read_bytes() == (one_process / "config.json").read_bytes()
+    assert json.loads((out / "config.json").read_text())["run"]["workers"] is None

@@ -57,7 +57,8 @@ TRAIN_FLAGS = {
     "--episodes": ("run.episodes", "training episodes per seed (default: the env's budget)"),
     "--workers": (
         "run.workers",
-        "worker processes to split the seeds over (default 1; every seed's numbers are the same)",
+        "worker processes to split the seeds over (default: one per core, at most one per"
+        " seed; every seed's numbers are the same)",
     ),
 }
 
@@ -90,7 +91,7 @@ def _seeds(text: str) -> str:
 EXAMPLES = {
     "relnet": [
         (
-            "the paper's Switch-2 experiment with graph (b): 10 seeds, about 6 minutes",
+            "the paper's Switch-2 experiment with graph (b): 10 seeds, 2-4 minutes",
             "relnet train --experiment switch2-b --seeds 10 --out runs/switch2_b",
         ),
         (
@@ -384,19 +385,19 @@ def _print_finished(out: Path) -> None:
 
 def _cmd_train(args: argparse.Namespace) -> None:
     from relnet_marl.runner import Trainer
+    from relnet_marl.workers import planned_workers, train_split
 
     config, out = _train_config(args), Path(args.out)
     if args.address and args.backend != "ray":
         raise UsageError("--address needs --backend ray")
-    if config.run.workers > 1 or args.backend == "ray":
-        from relnet_marl.workers import train_split
-
+    workers = planned_workers(config, out, args.resume)
+    if workers > 1 or args.backend == "ray":
         if args.resume and (out / "summary.json").exists():
             _print_finished(out)
             return
         print(
             f"training {config.mixer.name} on {config.env.name}, seeds {list(config.run.seeds)}"
-            f" over {config.run.workers} worker(s) ({args.backend}) -> {args.out}",
+            f" over {workers} worker(s) ({args.backend}) -> {args.out}",
             file=sys.stderr,
         )
         log = functools.partial(print, file=sys.stderr)
@@ -408,6 +409,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
             backend=args.backend,
             address=args.address,
             progress=not args.no_progress,
+            workers=workers,
         )
         print(_format_final(summary))
         return

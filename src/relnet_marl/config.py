@@ -162,9 +162,12 @@ class RunConfig:
     """Write the checkpoint every this many episodes (and at the end)."""
     freeze: tuple[str, ...] = ()
     """``agent@episode`` entries: stop updating that agent's network after that episode."""
-    workers: int = 1
+    workers: int | None = None
     """Worker processes the population is split over (``relnet train --workers N``): seeds
-    are independent, so every seed's numbers are the same whatever the split."""
+    are independent, so every seed's numbers are the same whatever the split. Unset: one
+    per core, at most one per seed (measured 1.3x faster with two on 2 cores); a resumed
+    run keeps the split it started with. How a run is run, not what it computes: it is
+    not recorded in config.json (the run directory's layout shows the split)."""
     threads: int = 1
     """torch CPU threads. One is fastest here: the matrices are small, and more threads
     add synchronisation (measured 7x slower with two on a 2-core machine)."""

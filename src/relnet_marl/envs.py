@@ -289,9 +289,11 @@ def make_vec_env(config: EnvConfig, n_copies: int) -> VecEnv:
 def resolve_config(config: TrainConfig) -> TrainConfig:
     """A copy with every setting left unset filled in: from the env's registry entry (its
     keyword arguments, budget, measured settings), the network's defaults, then the
-    trainer's fallbacks.
+    trainer's fallbacks. ``run.workers`` is cleared instead: how many processes train a run
+    does not change what it computes (``relnet_marl.workers.planned_workers`` decides it).
     ``Trainer`` trains (and ``config.json`` saves) the resolved config."""
     resolved = copy.deepcopy(config)
+    resolved.run.workers = None
     entry = lookup(config.env.name)
     resolved.env.kwargs = env_kwargs(config.env)
     if resolved.run.episodes is None:

@@ -172,6 +172,26 @@ def split_seeds(seeds: Sequence[int], workers: int) -> list[tuple[int, ...]]:
     return [tuple(int(s) for s in group) for group in np.array_split(list(seeds), workers)]
 
 
+def planned_workers(config: TrainConfig, run_dir: str | Path, resume: bool) -> int:
+    """How many processes train ``config`` into ``run_dir``: a resumed run keeps the split
+    its directory was started with; otherwise ``run.workers``, unset meaning one per core
+    and at most one per seed."""
+    run_dir = Path(run_dir)
+    wanted = config.run.workers
+    if resume and (run_dir / "config.json").exists():
+        on_disk = len(part_dirs(run_dir)) or 1
+        if wanted not in (None, on_disk):
+            raise ConfigError(
+                f"{str(run_dir)!r} was trained by {on_disk} worker process(es): resume it"
+                f" with --workers {on_disk}, or without --workers"
+            )
+        return on_disk
+    if wanted is not None:
+        split_seeds(config.run.seeds, wanted)  # the range check
+        return wanted
+    return max(1, min(os.cpu_count() or 1, len(config.run.seeds)))
+
+
 def part_dirs(run_dir: Path) -> list[Path]:
     """The groups' run directories of a split run, in seed order (none: not split)."""
     parts = run_dir / "workers"
@@ -217,10 +237,13 @@ def train_split(
     backend: str = "local",
     address: str | None = None,
     progress: bool = False,
+    workers: int | None = None,
 ) -> dict[str, Any]:
-    """Train ``config``'s population over ``run.workers`` processes (``backend`` local or
-    ray) into ``run_dir``; returns the summary, byte for byte the one a single process
-    writes. ``progress`` shows the first worker's progress bar (local backend)."""
+    """Train ``config``'s population over ``workers`` processes (default
+    ``planned_workers``; ``backend`` local or ray) into ``run_dir``; returns the summary,
+    byte for byte the one a single process writes. ``progress`` shows the first worker's
+    progress bar (local backend)."""
+    workers = workers or planned_workers(config, run_dir, resume)
     config, run_dir = resolve_config(config), Path(run_dir)
     saved = run_dir / "config.json"
     if saved.exists() and not resume:
@@ -236,9 +259,9 @@ def train_split(
     run_dir.mkdir(parents=True, exist_ok=True)
     write_atomic(saved, json_bytes(config.to_dict()))
     jobs: dict[str, DirJob] = {}
-    for k, seeds in enumerate(split_seeds(config.run.seeds, config.run.workers)):
+    for k, seeds in enumerate(split_seeds(config.run.seeds, workers)):
         part = copy.deepcopy(config)  # already resolved
-        part.run.seeds, part.run.workers = seeds, 1
+        part.run.seeds = seeds
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job
         jobs[f"worker {k} (seeds {list(seeds)})"] = (
@@ -250,7 +273,7 @@ def train_split(
     def done(key: str, start: int) -> None:
         log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
 
-    errors = run_in_dirs(jobs, backend, config.run.workers, address, log, done)
+    errors = run_in_dirs(jobs, backend, workers, address, log, done)
     if errors:
         key, why = next(iter(errors.items()))
         raise ValueError(f"{key} failed: {why}; the others' progress is kept (--resume)")
