@@ -162,6 +162,26 @@ def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, t
     assert _files(out) == _files(one_process)
 
 
+def _report_the_split_then_fail(config: dict, part_dir: str) -> int:
+    parent = Path(part_dir).parent
+    seen = sorted(p.name for p in parent.iterdir() if p.is_dir())
+    (parent.parent / f"seen-by-{Path(part_dir).name}").write_text(",".join(seen))
+    raise RuntimeError("stop here")
+
+
+def test_the_split_is_on_disk_before_any_worker_starts(tmp_path) -> None:
+    """A driver killed while its workers start must leave a directory that --resume reads
+    as split the same way: every group's directory exists before the first job runs."""
+    config = TrainConfig()
+    config.set("run.seeds", "0,1,2")
+    config.set("run.workers", 2)
+    with pytest.raises(ValueError, match="stop here"):
+        train_split(config, tmp_path / "run", log=lambda _: None, job=_report_the_split_then_fail)
+    for k in "01":
+        assert (tmp_path / "run" / f"seen-by-{k}").read_text() == "0,1"
+    assert planned_workers(config, tmp_path / "run", resume=True) == 2
+
+
 def test_splits_and_merges() -> None:
     assert split_seeds([5, 6, 7, 8, 9], 2) == [(5, 6, 7), (8, 9)]
     with pytest.raises(ValueError, match=r"run\.workers must be in \[1, 2\]"):

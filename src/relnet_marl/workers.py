@@ -264,11 +264,9 @@ def train_split(
         part.run.seeds = seeds
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job
-        jobs[f"worker {k} (seeds {list(seeds)})"] = (
-            fn,
-            (part.to_dict(),),
-            run_dir / "workers" / str(k),
-        )
+        part_dir = run_dir / "workers" / str(k)
+        part_dir.mkdir(parents=True, exist_ok=True)  # the split is on disk before any job
+        jobs[f"worker {k} (seeds {list(seeds)})"] = (fn, (part.to_dict(),), part_dir)
 
     def done(key: str, start: int) -> None:
         log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
