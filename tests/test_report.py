@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -130,6 +131,8 @@ def test_a_failed_seed_is_never_at_the_optimum(tmp_path: Path) -> None:
     assert data["test_per_seed"]["0"]["red"] == [-3, 5, 8, 8]
     exp = EXPERIMENTS["rc_bc-b"]
     assert share_at_optimum(exp, data, optimal_outcomes(exp)) == [0.0, 0.5, 0.0, 0.0]
+    # the figure's mean line is over every seed's tests, as before: finite (valid JSON)
+    assert all(math.isfinite(v) for a in ("red", "blue") for v in data["test_mean"][a])
 
 
 def test_the_comparison_figure_is_written(report: Path) -> None:

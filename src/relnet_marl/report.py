@@ -169,18 +169,17 @@ def markdown(results: Iterable[dict[str, Any]]) -> str:
 
 
 def _read_metrics(path: Path, agents: Sequence[str]):
-    """``(episodes, train_EA, test_episodes, test_TA)`` of one seed's metrics CSV; a test
-    from the seed's first non-finite loss on (where the trainer marks it failed) is NaN."""
+    """``(episodes, train_EA, test_episodes, test_TA, failed_T)`` of one seed's metrics CSV;
+    ``failed_T`` marks the tests from the seed's first non-finite loss on (where the
+    trainer marks it failed)."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
     episodes = np.array([int(r["episode"]) for r in rows])
     train = np.array([[float(r[f"train_{a}"]) for a in agents] for r in rows])
     failed = np.logical_or.accumulate([not math.isfinite(float(r["loss"])) for r in rows])
     tested = [i for i, r in enumerate(rows) if r[f"test_{agents[0]}"] != ""]
-    test_eps = episodes[tested]
     test = np.array([[float(rows[i][f"test_{a}"]) for a in agents] for i in tested])
-    test[failed[tested]] = np.nan
-    return episodes, train, test_eps, test
+    return episodes, train, episodes[tested], test, failed[tested]
 
 
 def _compact(values: np.ndarray) -> list[float | int | None]:
@@ -230,8 +229,10 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
         "train_mean": {},
         "train_ci95": {},
         "test_mean": {},
-        "test_per_seed": {
-            str(seed): {a: _compact(s[3][:, i]) for i, a in enumerate(agents)}
+        "test_per_seed": {  # a failed seed's tests as None: never at the optimum
+            str(seed): {
+                a: _compact(np.where(s[4], np.nan, s[3][:, i])) for i, a in enumerate(agents)
+            }
             for seed, s in zip(seeds, series, strict=True)
         },
     }
