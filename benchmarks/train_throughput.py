@@ -55,6 +55,7 @@ from torch import nn
 
 from relnet_marl.config import TrainConfig
 from relnet_marl.envs import make_core, resolve_config
+from relnet_marl.learner import fused_adam_step
 from relnet_marl.runner import Trainer
 from relnet_marl.workers import train_split
 
@@ -152,23 +153,13 @@ def update_floor(widths: list[int], stacks: int, batch: int, params: int) -> dic
 
 
 def fused_adam_seconds(params: int) -> float:
-    """One pass of torch's fused Adam kernel over ``params`` parameters (the kernel alone,
-    without ``Optimizer.step``'s bookkeeping: the floor, not what a step costs)."""
+    """One fused Adam step over ``params`` parameters as the learner takes it
+    (``fused_adam_step``: the kernel without ``Optimizer.step``'s bookkeeping)."""
     flat = torch.zeros(params)
     flat.grad = torch.randn(params) * 1e-3
     adam = torch.optim.Adam([flat], lr=1e-3, fused=True)
     adam.step()  # creates the state
-    state = adam.state[flat]
-    moments, steps = ([state["exp_avg"]], [state["exp_avg_sq"]]), [state["step"]]
-
-    def kernel() -> None:
-        torch._fused_adam_(
-            [flat], [flat.grad], *moments, [], steps, amsgrad=False, lr=1e-3, beta1=0.9,
-            beta2=0.999, weight_decay=0.0, eps=1e-8, maximize=False, grad_scale=None,
-            found_inf=None,
-        )  # fmt: skip
-
-    return best_time(kernel)
+    return best_time(lambda: fused_adam_step(adam))
 
 
 def run_workers(config: TrainConfig, workers: int) -> float:

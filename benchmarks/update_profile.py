@@ -17,26 +17,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
-from relnet_marl.learner import greedy_q
+from relnet_marl.learner import fused_adam_step, greedy_q
 from relnet_marl.runner import Trainer, flushing_denormals
-from train_throughput import WORKLOADS, config_for, fused_adam_seconds
+from train_throughput import WORKLOADS, best_time, config_for, fused_adam_seconds
 
 
-def best_ms(fn, repeats: int = 9, loops: int = 50) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.process_time()
-        for _ in range(loops):
-            fn()
-        best = min(best, (time.process_time() - start) / loops)
-    return 1e3 * best
+def best_ms(fn) -> float:
+    """``train_throughput.best_time`` in milliseconds (process CPU time)."""
+    return 1e3 * best_time(fn)
 
 
 def profile(workload: str, seeds: int) -> dict[str, float]:
@@ -79,7 +72,7 @@ def profile(workload: str, seeds: int) -> dict[str, float]:
             lambda: torch.zeros_like(q_SABK).scatter_(3, action_SAB1, q_SABK[..., :1])
         )
         stages["hand-written backward"] = best_ms(lambda: net.backward(inputs, dq_SABK, grad))
-        stages["Adam step"] = best_ms(learner._adam_step)
+        stages["Adam step"] = best_ms(lambda: fused_adam_step(learner.optimizer))
     # the matmul floor of the same calls, each alone at its shape
     floor = {"online forward": 0.0, "target forward + max": 0.0, "hand-written backward": 0.0}
     for i, x in enumerate(inputs):

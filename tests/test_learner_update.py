@@ -6,6 +6,7 @@ import pytest
 import torch
 from torch import nn
 
+from relnet_marl import learner as learner_module
 from relnet_marl.aggregators import AGGREGATORS
 from relnet_marl.config import LearnerConfig, MixerConfig
 from relnet_marl.graphs import PRESETS
@@ -93,7 +94,7 @@ def test_the_configured_learning_rate_sizes_the_first_step(lr: float) -> None:
 
 @pytest.mark.parametrize("mixer", ["vdn", "qmix"])
 def test_the_direct_adam_step_is_torchs_step_bit_for_bit(mixer: str, monkeypatch) -> None:
-    """``Learner._adam_step`` skips ``Optimizer.step``'s bookkeeping: twenty updates (with
+    """``fused_adam_step`` skips ``Optimizer.step``'s bookkeeping: twenty updates (with
     a mixer's parameters, and a learning rate changed on the way, as a resume could) must
     leave every parameter and Adam moment exactly where ``optimizer.step()`` leaves them."""
     runs = []
@@ -101,7 +102,7 @@ def test_the_direct_adam_step_is_torchs_step_bit_for_bit(mixer: str, monkeypatch
         gens = [torch.Generator().manual_seed(70 + s) for s in range(S)]
         learner = _learner(MIXERS.get(mixer)(MixerSpec(A, D, MixerConfig(name=mixer), gens)))
         if not direct:
-            monkeypatch.setattr(learner, "_adam_step", learner.optimizer.step)
+            monkeypatch.setattr(learner_module, "fused_adam_step", lambda opt: opt.step())
         g = torch.Generator().manual_seed(3)
         for step in range(20):
             if step == 10:

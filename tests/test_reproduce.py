@@ -373,10 +373,10 @@ def test_ray_backend_retries_a_task_whose_worker_died(
     marker = tmp_path / "marker"
     job = (_die_on_first_attempt, ("rc-c", TINY["seeds"], TINY["episodes"], str(marker)))
     jobs = {"rc-c": (*job, tmp_path / "runs" / "rc-c")}
-    finished: list[str] = []
-    errors = run_in_dirs(jobs, "ray", 1, None, print, lambda key, _: finished.append(key))
+    lines: list[str] = []
+    errors = run_in_dirs(jobs, "ray", 1, None, lines.append)
     assert errors == {}
-    assert finished == ["rc-c"]
+    assert lines == ["rc-c: done"]
     assert marker.read_text() == "died once"
     build_report(tmp_path)
     assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]

@@ -63,6 +63,40 @@ def double_q(
     return chosen_q(target, obs_SBAO, best_SBA)
 
 
+def fused_adam_step(optimizer: torch.optim.Adam) -> None:
+    """``optimizer.step()`` of a one-group fused Adam without its per-call Python
+    bookkeeping, which costs half as much as the fused kernel itself at the learner's size:
+    the same kernel on the same state, bit for bit (tests/test_learner_update.py). The
+    first step, which creates the state, and a torch without the kernel take the ordinary
+    path."""
+    (group,) = optimizer.param_groups
+    params = group["params"]
+    states = [optimizer.state[p] for p in params]
+    if not hasattr(torch, "_fused_adam_") or not all(states) or group["amsgrad"]:
+        optimizer.step()
+        return
+    steps = [state["step"] for state in states]
+    torch._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    torch._fused_adam_(
+        params,
+        [p.grad for p in params],
+        [state["exp_avg"] for state in states],
+        [state["exp_avg_sq"] for state in states],
+        [],
+        steps,
+        amsgrad=False,
+        lr=group["lr"],
+        beta1=beta1,
+        beta2=beta2,
+        weight_decay=group["weight_decay"],
+        eps=group["eps"],
+        maximize=group["maximize"],
+        grad_scale=None,
+        found_inf=None,
+    )
+
+
 class Learner:
     """Online and target networks (agents and mixer) and their optimiser.
 
@@ -216,44 +250,11 @@ class Learner:
             self._clip_per_seed(mixer_grads, self.config.grad_clip)
         for p, g in zip(self.mixer_params, mixer_grads, strict=True):
             p.grad = g
-        self._adam_step()
+        fused_adam_step(self.optimizer)
         if self._frozen is not None:
             mask_P, snapshot_P = self._frozen
             torch.where(mask_P, snapshot_P, self.net.flat_P, out=self.net.flat_P)
         return loss_S
-
-    def _adam_step(self) -> None:
-        """``self.optimizer.step()`` without its per-call Python bookkeeping, which costs
-        half as much as the fused kernel itself at this size: the same kernel on the same
-        state, bit for bit (tests/test_learner_update.py). The first step, which creates
-        the state, and a torch without the kernel take the ordinary path."""
-        opt = self.optimizer
-        (group,) = opt.param_groups
-        params = group["params"]
-        states = [opt.state[p] for p in params]
-        if not hasattr(torch, "_fused_adam_") or not all(states) or group["amsgrad"]:
-            opt.step()
-            return
-        steps = [state["step"] for state in states]
-        torch._foreach_add_(steps, 1)
-        beta1, beta2 = group["betas"]
-        torch._fused_adam_(
-            params,
-            [p.grad for p in params],
-            [state["exp_avg"] for state in states],
-            [state["exp_avg_sq"] for state in states],
-            [],
-            steps,
-            amsgrad=False,
-            lr=group["lr"],
-            beta1=beta1,
-            beta2=beta2,
-            weight_decay=group["weight_decay"],
-            eps=group["eps"],
-            maximize=group["maximize"],
-            grad_scale=None,
-            found_inf=None,
-        )
 
     def _clip_per_seed(self, mixer_grads: list[torch.Tensor], max_norm: float) -> None:
         """Scale each seed's gradient (agent networks' and mixer's, in place) so that its

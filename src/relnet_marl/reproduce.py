@@ -125,11 +125,7 @@ def reproduce(
     todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)
     if todo:
         jobs = {i: (train_local, (i, list(seeds), episodes), runs / i) for i in todo}
-
-        def done(exp_id: str, start: int) -> None:
-            log(f"{exp_id}: done" + (f" (resumed from episode {start})" if start else ""))
-
-        errors = run_in_dirs(jobs, backend, workers, address, log, done)
+        errors = run_in_dirs(jobs, backend, workers, address, log)
         outcomes += [
             Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done") for i in todo
         ]

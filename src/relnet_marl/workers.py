@@ -42,8 +42,9 @@ from relnet_marl.stats import mean_ci95
 MAX_RETRIES = 3
 """How often one job may lose its worker process before it is given up."""
 
-DirJob = tuple[Callable[..., Any], tuple, Path]
-"""``(fn, args, run_dir)``: a job that trains ``fn(*args, run_dir)`` into a run directory."""
+DirJob = tuple[Callable[..., int], tuple, Path]
+"""``(fn, args, run_dir)``: a job that trains ``fn(*args, run_dir)`` into a run directory
+and returns the episode it started from (0: from scratch)."""
 
 
 def run_jobs(
@@ -143,12 +144,15 @@ def run_in_dirs(
     workers: int,
     address: str | None,
     log: Callable[[str], None],
-    done: Callable[[str, Any], None],
 ) -> dict[str, str]:
-    """Run jobs that each train into a run directory, on either backend; ``done(key,
-    result)`` as each finishes (its files already in its run directory). Returns errors."""
+    """Run jobs that each train into a run directory, on either backend, logging each as it
+    finishes (its files already in its run directory). Returns errors."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+
+    def done(key: str, start: int) -> None:
+        log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
+
     if backend == "local":
         local = {key: (fn, (*args, str(run_dir))) for key, (fn, args, run_dir) in jobs.items()}
         return run_jobs(local, workers, log, done)[1]
@@ -268,10 +272,7 @@ def train_split(
         part_dir.mkdir(parents=True, exist_ok=True)  # the split is on disk before any job
         jobs[f"worker {k} (seeds {list(seeds)})"] = (fn, (part.to_dict(),), part_dir)
 
-    def done(key: str, start: int) -> None:
-        log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
-
-    errors = run_in_dirs(jobs, backend, workers, address, log, done)
+    errors = run_in_dirs(jobs, backend, workers, address, log)
     if errors:
         key, why = next(iter(errors.items()))
         raise ValueError(f"{key} failed: {why}; the others' progress is kept (--resume)")
