@@ -110,7 +110,8 @@ def test_a_split_run_shows_the_first_workers_progress(tmp_path, capfd) -> None:
     assert main(["train", *args, "--workers", "2", "--out", str(tmp_path / "run")]) == 0
     err = capfd.readouterr().err
     assert "40/40" in err  # the bar of worker 0 (from its own process), run to the end
-    assert err.count("40/40 [") == 1  # one bar, not one per worker
+    # one bar, not one per worker: tqdm draws a bar's start once and may redraw its end
+    assert err.count("| 0/40 [") == 1, err
 
 
 def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:

@@ -250,7 +250,8 @@ class Trainer:
             if self.episode % run.test_every == 0 or last:
                 test_SA = self.test_episode()
                 means = zip(self.agents, test_SA.mean(0), strict=True)
-                bar.set_postfix_str("test " + " ".join(f"{a}={v:.2f}" for a, v in means))
+                text = "test " + " ".join(f"{a}={v:.2f}" for a, v in means)
+                bar.set_postfix_str(text, refresh=False)  # drawn by the update below
             bar.update(1)
             if writer is not None:
                 writer.log(self.episode, train_SA, test_SA, eps, loss_S)
