@@ -1,6 +1,7 @@
 """The docs against the code: README.md and every docs/*.md.
 
-Per file: (a) every relative Markdown link and image points at an existing file; (b)
+Per file: (a) every relative Markdown link and image points at an existing file, and a
+link's ``#anchor`` at a heading of the Markdown file it names (or of this one); (b)
 every ``relnet ...`` command (in shell code blocks and inline code) names a real
 subcommand and only that subcommand's options, real experiment ids (``--experiment ID``,
 ``relnet reproduce ID...``) and real config keys (``--set section.key=value``); (c)
@@ -49,6 +50,8 @@ class Doc:
     commands: list[tuple[int, str]] = field(default_factory=list)
     spans: list[tuple[int, str]] = field(default_factory=list)
     prose: str = ""
+    headings: str = ""
+    """The prose with its code spans kept (a heading's anchor includes their text)."""
 
 
 def parse(path: Path, text: str | None = None) -> Doc:
@@ -84,7 +87,8 @@ def parse(path: Path, text: str | None = None) -> Doc:
         if pending.strip():
             doc.commands.append((start, pending.strip()))
         pending = ""
-    doc.prose = _spans_out(doc, "\n".join(prose))
+    doc.headings = "\n".join(prose)
+    doc.prose = _spans_out(doc, doc.headings)
     return doc
 
 
@@ -104,18 +108,41 @@ def _spans_out(doc: Doc, prose: str) -> str:
     return "".join(out)
 
 
+def anchors(prose: str) -> set[str]:
+    """The ``#fragment`` of every heading, as a code host makes them (GitHub's slugs:
+    lower case, punctuation dropped, spaces to hyphens, repeats numbered -1, -2, ...)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for match in re.finditer(r"^\s{0,3}#{1,6}\s+(.+?)\s*#*\s*$", prose, re.MULTILINE):
+        slug = re.sub(r"[^\w\- ]", "", match.group(1).lower()).replace(" ", "-")
+        count = seen.get(slug, 0)
+        seen[slug] = count + 1
+        out.add(f"{slug}-{count}" if count else slug)
+    return out
+
+
+@functools.cache
+def _file_anchors(path: Path) -> set[str]:
+    return anchors(parse(path).headings)
+
+
 def link_problems(doc: Doc) -> list[str]:
     problems = []
     for regex in (LINK, REFERENCE):
         for match in regex.finditer(doc.prose):
             target = match.group(1)
-            if re.match(r"[a-z][a-z0-9+.-]*:", target, re.I) or target.startswith("#"):
-                continue  # http(s)://, mailto:, an anchor in this file
-            path = unquote(target.split("#")[0].split("?")[0])
+            line = doc.prose.count("\n", 0, match.start()) + 1
+            if re.match(r"[a-z][a-z0-9+.-]*:", target, re.I):
+                continue  # http(s)://, mailto:
+            path, _, fragment = unquote(target.split("?")[0]).partition("#")
             base = ROOT if path.startswith("/") else doc.path.parent
-            if not (base / path.lstrip("/")).exists():
-                line = doc.prose.count("\n", 0, match.start()) + 1
+            file = (base / path.lstrip("/")) if path else doc.path
+            if path and not file.exists():
                 problems.append(f"{_name(doc)}:{line}: link to a missing file: {target}")
+            elif fragment and file.suffix == ".md":
+                known = _file_anchors(file) if path else anchors(doc.headings)
+                if fragment not in known:
+                    problems.append(f"{_name(doc)}:{line}: link to a missing heading: {target}")
     return problems
 
 
@@ -339,10 +366,10 @@ def test_commands_match_the_cli_and_scripts(path: Path) -> None:
 def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
     """The checks themselves: each bad link and command below is reported, with its line,
     and none of the good ones."""
-    (tmp_path / "here.md").write_text("")
+    (tmp_path / "here.md").write_text("# Top\n\n## The `eval` command, again\n\n## Top\n")
     text = "\n".join(
         [
-            "[fine](here.md#top) ![fine](./here.md) [web](https://x.org/y) [a](#anchor)",  # 1
+            "[fine](here.md#top) ![fine](./here.md) [web](https://x.org/y) [a](#heading-here)",  # 1
             "[missing](nowhere.md) and `[not a link](in_code.md)`",  # 2
             "```bash",  # 3
             "pip install -e . && relnet train --experiment switch2-b \\",  # 4
@@ -360,6 +387,9 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
             "Inline: `relnet eval DIR --episodes 5` and `relnet eval DIR --epsiodes 5`, and",  # 16
             "`relnet train --experiment`, `--seeds 7,` and `relnet train --set",  # 17
             "network.kind=gru --resume`.",  # 18
+            "## Heading here",  # 19
+            "[ok](#heading-here) [ok](here.md#the-eval-command-again) [ok](here.md#top-1)",  # 20
+            "[no](#heading-there) [no](here.md#top-2) [no](here.md#eval)",  # 21
         ]
     )
     doc = parse(tmp_path / "doc.md", text)
@@ -375,6 +405,9 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
         "doc.md:10: benchmarks/env_throughput.py has no option --fast",
         "doc.md:11: relnet eval has no option --epsiodes",
         "doc.md:16: relnet eval has no option --epsiodes",
+        "doc.md:21: link to a missing heading: #heading-there",
+        "doc.md:21: link to a missing heading: here.md#top-2",
+        "doc.md:21: link to a missing heading: here.md#eval",
     ]
     for problem in expected:
         assert problem in found, found
