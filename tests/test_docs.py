@@ -6,8 +6,10 @@ every ``relnet ...`` command (in shell code blocks and inline code) names a real
 subcommand and only that subcommand's options, real experiment ids (``--experiment ID``,
 ``relnet reproduce ID...``) and real config keys (``--set section.key=value``); (c)
 every ``python path/to/script.py`` (and ``scripts/x.sh``) names an existing file, and a
-script's options exist. Values of ``--env-arg``, ``--graph`` and the like are not
-checked; UPPERCASE words (DIR, FILE, HOST:6379, ID) and ``...`` are placeholders.
+script's options exist; (d) inline code that starts with a top-level directory
+(``src/...``, ``results/...``) names an existing file or directory, and a pytest node id
+(``tests/x.py::test_y``) an existing test. Values of ``--env-arg``, ``--graph`` and the
+like are not checked; UPPERCASE words (DIR, FILE, HOST:6379, ID) and ``...`` are placeholders.
 Commands run from the repository's root; links are relative to the Markdown file.
 """
 
@@ -155,6 +157,25 @@ def command_problems(doc: Doc) -> list[str]:
             continue  # inline code that is not a command
         for problem in check_command(command, strict=fenced or first in ("relnet", "python")):
             problems.append(f"{_name(doc)}:{number}: {problem}: {command}")
+    return problems
+
+
+TRACKED = ("src", "tests", "benchmarks", "scripts", "docs", "results", "examples", ".ci")
+"""Top-level directories: inline code that starts with one of them names a file."""
+
+
+def path_problems(doc: Doc) -> list[str]:
+    """Inline code that names a file of the repository (``src/...``, ``results/...``)."""
+    problems = []
+    for number, span in doc.spans:
+        span = span.strip()
+        if " " in span or span.split("/")[0] not in TRACKED or PLACEHOLDER.search(span):
+            continue
+        file, *node = span.split("::")  # a pytest node id: file::test_name[params]
+        if not (ROOT / file).exists():
+            problems.append(f"{_name(doc)}:{number}: no such file or directory {file}")
+        elif node and f"def {node[-1].split('[')[0]}(" not in (ROOT / file).read_text():
+            problems.append(f"{_name(doc)}:{number}: {file} has no test {node[-1]}")
     return problems
 
 
@@ -363,6 +384,11 @@ def test_commands_match_the_cli_and_scripts(path: Path) -> None:
     _fail_on(command_problems(parse(path)), "commands that do not match the CLI or scripts")
 
 
+@pytest.mark.parametrize("path", DOCS, ids=_id)
+def test_paths_in_inline_code_exist(path: Path) -> None:
+    _fail_on(path_problems(parse(path)), "paths to missing files")
+
+
 def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
     """The checks themselves: each bad link and command below is reported, with its line,
     and none of the good ones."""
@@ -390,10 +416,12 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
             "## Heading here",  # 19
             "[ok](#heading-here) [ok](here.md#the-eval-command-again) [ok](here.md#top-1)",  # 20
             "[no](#heading-there) [no](here.md#top-2) [no](here.md#eval)",  # 21
+            "`src/relnet_marl/cli.py` `results/paper` `results/ID.md` `src/nope.py`",  # 22
+            "`tests/test_docs.py::test_links_point_at_files` `tests/test_docs.py::test_x`",  # 23
         ]
     )
     doc = parse(tmp_path / "doc.md", text)
-    found = "\n".join(link_problems(doc) + command_problems(doc))
+    found = "\n".join(link_problems(doc) + command_problems(doc) + path_problems(doc))
     expected = [
         "doc.md:2: link to a missing file: nowhere.md",
         "doc.md:6: relnet train has no option --bogus",
@@ -408,6 +436,8 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
         "doc.md:21: link to a missing heading: #heading-there",
         "doc.md:21: link to a missing heading: here.md#top-2",
         "doc.md:21: link to a missing heading: here.md#eval",
+        "doc.md:22: no such file or directory src/nope.py",
+        "doc.md:23: tests/test_docs.py has no test test_x",
     ]
     for problem in expected:
         assert problem in found, found
