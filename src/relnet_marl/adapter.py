@@ -106,8 +106,7 @@ class ParallelVecEnv:
             )
         env.reset(seed=0)  # probe whether the env has a global state, and its size
         try:
-            state = np.asarray(env.state(), dtype=np.float32).reshape(-1)
-            self._has_state, self.state_dim = True, state.size
+            self._has_state, self.state_dim = True, int(np.size(env.state()))
         except (NotImplementedError, AttributeError):
             self._has_state, self.state_dim = False, sum(self._obs_sizes)
         S, A = n_copies, len(self.agents)
@@ -129,7 +128,7 @@ class ParallelVecEnv:
             mask = None
             if isinstance(value, dict):
                 mask, value = value.get("action_mask"), value.get("observation")
-            flat = np.asarray(value, dtype=np.float32).reshape(-1)
+            flat = np.ravel(value)  # cast to float32 by the array it is copied into
             if flat.size != self._obs_sizes[i]:
                 raise EnvError(
                     f"env {self.name!r}, copy {s}, {where}: {agent!r} observed {flat.size}"
@@ -139,13 +138,13 @@ class ParallelVecEnv:
             info = infos.get(agent)
             if isinstance(info, dict) and "action_mask" in info:
                 mask = info["action_mask"]
-            row = self._default_mask_AK[i].copy()
+            row = self._default_mask_AK[i].copy()  # the padding past n_A stays masked
             if mask is not None:
-                row[: self._n_A[i]] &= np.asarray(mask, dtype=bool).reshape(-1)[: self._n_A[i]]
+                row[: self._n_A[i]] = np.ravel(mask)[: self._n_A[i]]  # nonzero: allowed
             self._mask_SAK[s, i] = row
         env = self.envs[s]
         if self._has_state:
-            self._state_SD[s] = np.asarray(env.state(), dtype=np.float32).reshape(-1)
+            self._state_SD[s] = np.ravel(env.state())
         else:
             self._state_SD[s] = np.concatenate(
                 [self._obs_SAO[s, i, :n] for i, n in enumerate(self._obs_sizes)]
