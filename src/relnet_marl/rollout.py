@@ -102,6 +102,9 @@ class Collector:
         b = self.buffers
         self._np = [t.numpy() for t in (b.obs, b.mask, b.alive, b.next_alive, b.state)]
         self._np += [b.action.numpy(), b.reward.numpy()]
+        # Step t's network input, a view made once: indexing a tensor costs more than a step's
+        # elementwise work.
+        self._obs_t = [b.obs[:, t].unsqueeze(2) for t in range(env.max_steps + 1)]
 
     def rollout(
         self,
@@ -130,20 +133,20 @@ class Collector:
                 alive[:, t] = live_SA
                 if t == T or not live_SA.any():
                     break
-                obs_SA1O = self.buffers.obs[:, t].unsqueeze(2)
+                obs_SA1O = self._obs_t[t]
                 if h_SA1H is None:
-                    q_SAK = self.net(obs_SA1O)[:, :, 0].numpy()
+                    q_SAK = self.net(obs_SA1O).numpy()[:, :, 0]
                 else:
                     q_SA1K, h_SA1H = self.net.step(obs_SA1O, h_SA1H)
-                    q_SAK = q_SA1K[:, :, 0].numpy()
+                    q_SAK = q_SA1K.numpy()[:, :, 0]
                 u_SAK1 = None if noise_STAK1 is None else noise_STAK1[:, t]
                 action_SA = epsilon_greedy(q_SAK, mask[:, t], u_SAK1, epsilon, greedy_agents)
                 action[:, t] = action_SA
                 step, reward_SA, terminated_SA, truncated_SA = env.step(action_SA)
                 reward[:, t] = reward_SA
                 returns_SA += reward_SA
-                next_alive[:, t] = live_SA & ~terminated_SA
-                live_SA = live_SA & ~terminated_SA & ~truncated_SA
+                next_alive[:, t] = not_terminated_SA = live_SA & ~terminated_SA
+                live_SA = not_terminated_SA & ~truncated_SA
                 if h_SA1H is not None:  # a finished agent's memory is zeroed, as in training
                     h_SA1H = h_SA1H * torch.from_numpy(live_SA)[:, :, None, None]
                 t += 1

@@ -120,24 +120,21 @@ class SwitchCore:
     def step(self, state: SwitchState, actions_BA: np.ndarray) -> tuple[SwitchState, StepResult]:
         cfg = self.config
         cell = state.cell_BA.copy()
-        done = state.done_BA.copy()
         batch, n = cell.shape
         assert actions_BA.shape == (batch, n), (actions_BA.shape, (batch, n))
-        reward = np.zeros((batch, n), dtype=np.float64)
-        reached_BA = np.zeros((batch, n), dtype=bool)
+        live_BA = ~state.done_BA
+        target_BA = NEXT[cell, actions_BA]
         # Agents resolve in index order; an earlier agent already stands on its new cell.
         for i in range(n):
-            live = ~done[:, i]
-            target = NEXT[cell[:, i], actions_BA[:, i]]
-            free = target >= 0
+            target = target_BA[:, i]
+            free = live_BA[:, i] & (target >= 0)
             for j in range(n):
                 if j != i:
                     free &= cell[:, j] != target
-            cell[:, i] = np.where(live & free, target, cell[:, i])
-            reached = live & (cell[:, i] == self._goal_A[i])
-            reward[:, i] = np.where(reached, cfg.goal_reward, np.where(live, cfg.step_cost, 0.0))
-            reached_BA[:, i] = reached
-            done[:, i] |= reached
+            cell[:, i] = np.where(free, target, cell[:, i])
+        reached_BA = live_BA & (cell == self._goal_A)
+        reward = np.where(reached_BA, cfg.goal_reward, np.where(live_BA, cfg.step_cost, 0.0))
+        done = state.done_BA | reached_BA
         t = state.t_B + 1
         truncated = (t == self.max_steps)[:, None] & ~done
         return SwitchState(cell, done, t), StepResult(reward, reached_BA, truncated)
