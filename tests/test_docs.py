@@ -130,21 +130,24 @@ def _file_anchors(path: Path) -> set[str]:
 
 def link_problems(doc: Doc) -> list[str]:
     problems = []
+    own = anchors(doc.headings)
     for regex in (LINK, REFERENCE):
         for match in regex.finditer(doc.prose):
             target = match.group(1)
-            line = doc.prose.count("\n", 0, match.start()) + 1
             if re.match(r"[a-z][a-z0-9+.-]*:", target, re.I):
                 continue  # http(s)://, mailto:
             path, _, fragment = unquote(target.split("?")[0]).partition("#")
-            base = ROOT if path.startswith("/") else doc.path.parent
-            file = (base / path.lstrip("/")) if path else doc.path
+            file = (ROOT if path.startswith("/") else doc.path.parent) / path.lstrip("/")
             if path and not file.exists():
-                problems.append(f"{_name(doc)}:{line}: link to a missing file: {target}")
-            elif fragment and file.suffix == ".md":
-                known = _file_anchors(file) if path else anchors(doc.headings)
-                if fragment not in known:
-                    problems.append(f"{_name(doc)}:{line}: link to a missing heading: {target}")
+                problem = "link to a missing file"
+            elif fragment and (not path or file.suffix == ".md"):
+                if fragment in (_file_anchors(file) if path else own):
+                    continue
+                problem = "link to a missing heading"
+            else:
+                continue
+            line = doc.prose.count("\n", 0, match.start()) + 1
+            problems.append(f"{_name(doc)}:{line}: {problem}: {target}")
     return problems
 
 
