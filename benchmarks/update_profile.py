@@ -9,7 +9,14 @@ the Adam step. Beside each matmul stage is its floor: the same ``baddbmm``/``bmm
 timed alone at their shapes. The stages add up to within a few percent of one measured
 ``Learner.update``.
 
-    python benchmarks/update_profile.py [--workload switch2] [--seeds 10] [--json]
+``--ops`` adds where the step's time goes call by call: ``torch.profiler`` over many steps,
+each top-level call put in one bin (the matmuls, Adam's kernel, the elementwise work and
+reductions, the autograd engine's backward of the mixer and loss, tensor views), and the
+rest of the measured step beside them: Python and dispatch between the calls, which the
+profiler does not see. The profiler's own cost per call is inside every bin: the step is
+timed under it and without it.
+
+    python benchmarks/update_profile.py [--workload switch2] [--seeds 10] [--ops] [--json]
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import torch
@@ -32,7 +40,61 @@ def best_ms(fn) -> float:
     return 1e3 * best_time(fn)
 
 
-def profile(workload: str, seeds: int) -> dict[str, float]:
+OP_BINS = {
+    "matmul (baddbmm, bmm)": ("aten::baddbmm", "aten::bmm"),
+    "Adam (fused kernel, step count)": ("aten::_fused_adam_", "aten::_foreach_add_"),
+    "views (transpose, view, slice, ...)": (
+        "aten::transpose",
+        "aten::view",
+        "aten::slice",
+        "aten::unsqueeze",
+        "aten::squeeze",
+        "aten::detach",
+        "aten::numpy_T",
+        "aten::_unsafe_view",
+        "aten::as_strided",
+    ),
+    "autograd engine (mixer and loss backward)": ("autograd::",),
+}
+"""Bins of the op profile by the top-level call's name (prefix match); the rest is
+elementwise work and reductions (ReLU, masks, gather/scatter, the TD target, sums)."""
+
+
+def op_bin(name: str) -> str:
+    for label, prefixes in OP_BINS.items():
+        if name.startswith(prefixes):
+            return label
+    return "elementwise and reductions"
+
+
+def op_profile(trainer: Trainer, batch: dict, steps: int = 200) -> dict[str, dict[str, float]]:
+    """Per gradient step: microseconds and calls of each bin of top-level calls under
+    ``torch.profiler`` (wall clock), the time between them, and the profiler's own cost."""
+    from torch.profiler import ProfilerActivity
+    from torch.profiler import profile as torch_profile
+
+    learner = trainer.learner
+    with flushing_denormals():
+        measured_us = 1e6 * best_time(lambda: learner.update(batch))
+        with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
+            start = time.perf_counter()
+            for _ in range(steps):
+                learner.update(batch)
+            profiled_us = 1e6 * (time.perf_counter() - start) / steps
+    bins: dict[str, dict[str, float]] = {}
+    for event in prof.events():
+        if event.cpu_parent is None:
+            row = bins.setdefault(op_bin(event.name), {"us": 0.0, "calls": 0.0})
+            row["us"] += event.cpu_time_total / steps
+            row["calls"] += 1 / steps
+    in_calls = sum(row["us"] for row in bins.values())
+    bins["Python between the calls"] = {"us": profiled_us - in_calls, "calls": 0.0}
+    bins["step under the profiler"] = {"us": profiled_us, "calls": 0.0}
+    bins["step without the profiler"] = {"us": measured_us, "calls": 0.0}
+    return bins
+
+
+def profile(workload: str, seeds: int, with_ops: bool = False) -> dict:
     torch.set_num_threads(1)
     trainer = Trainer(config_for(workload, seeds, 100))
     for _ in range(20):
@@ -90,16 +152,20 @@ def profile(workload: str, seeds: int) -> dict[str, float]:
                 lambda y=y, w=w: torch.bmm(y, w.transpose(1, 2))
             )
     floor["Adam step"] = 1e3 * fused_adam_seconds(net.flat_P.numel())
-    return {"stages_ms": stages, "floor_ms": floor, "widths": list(net.widths)}
+    result = {"stages_ms": stages, "floor_ms": floor, "widths": list(net.widths)}
+    if with_ops:
+        result["ops_per_step"] = op_profile(trainer, batch)
+    return result
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workload", default="switch2", choices=list(WORKLOADS))
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--ops", action="store_true", help="add the call-by-call profile")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = profile(args.workload, args.seeds)
+    result = profile(args.workload, args.seeds, args.ops)
     if args.json:
         print(json.dumps(result))
         return
@@ -112,6 +178,10 @@ def main() -> None:
     parts = sum(stages.values())
     print(f"{'sum of stages':<26} {parts:6.3f} {sum(floor.values()):9.3f}")
     print(f"{'update (measured)':<26} {total:6.3f}   ({total / sum(floor.values()):.2f}x floor)")
+    if args.ops:
+        print(f"\n{'one step, call by call':<42} {'us':>7} {'calls':>6}")
+        for name, row in result["ops_per_step"].items():
+            print(f"{name:<42} {row['us']:7.1f} {row['calls']:6.0f}")
 
 
 if __name__ == "__main__":
