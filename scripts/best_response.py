@@ -69,7 +69,7 @@ def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, 
     src_T = np.array([r[0] for r in rows])  # non-decreasing: states expand in index order
     next_T = np.array([index[r[1]] if r[2] else 0 for r in rows])
     live_T, reward_TA, allowed_T, greedy_T = (np.array([r[i] for r in rows]) for i in range(2, 6))
-    n = len(index)
+    n, keys_S = len(index), np.array(list(index))  # a dict keeps insertion (index) order
     assert (np.diff(src_T) >= 0).all(), "transitions must be grouped by state for the solver"
 
     def value(keep_T: np.ndarray) -> float:
@@ -82,6 +82,7 @@ def start_values(core: VectorCore, policy: Policy, agent: int, c_A: np.ndarray, 
             next_T=next_T[keep_T],
             live_T=live_T[keep_T],
             reward_TA=reward_TA[keep_T],
+            keys_S=keys_S,
         )
         return solve(model, c_A, gamma).team_value
 

@@ -34,6 +34,7 @@ CASES = [
         ],
     ),
     ("push-into-a-wall", ["RB#*"], {}, [("RN", {"grid": ["RB#*"], "reward": (-1, -1)})]),
+    ("push-into-the-first-cell", [".BR*"], {}, [("LN", {"grid": ["B.R*"], "reward": (-1, -1)})]),
     ("push-into-an-agent", ["RBG*"], {}, [("RNN", {"grid": ["RBG*"], "reward": (-1, -1, -1)})]),
     ("push-off-the-grid", ["*RB"], {}, [("RN", {"grid": ["*RB"], "reward": (-1, -1)})]),
     (

@@ -31,7 +31,8 @@ class Solution:
     team_value: float
     """Optimal discounted team return from the start state."""
     outcomes: list[dict[str, float]]
-    """Undiscounted per-agent returns of every optimal joint policy (ties included)."""
+    """Undiscounted per-agent returns of every optimal joint policy (ties included), in
+    descending lexicographic order of the return vectors (agents in ``core.agents`` order)."""
     n_states: int
     """Reachable (time-free) states enumerated."""
 
@@ -57,6 +58,9 @@ class JointModel:
     live_T: np.ndarray
     """The episode goes on after this transition."""
     reward_TA: np.ndarray
+    keys_S: np.ndarray | None = None
+    """Each state's ``core.encode`` key, in index order (breadth-first from the start);
+    ``solve`` does not need it."""
 
 
 def _joint_actions(n_agents: int, n_actions: int) -> np.ndarray:
@@ -129,6 +133,7 @@ def enumerate_states(core: VectorCore) -> JointModel:
         next_T=next_T,
         live_T=live_T,
         reward_TA=reward_TA,
+        keys_S=keys_S,
     )
 
 

@@ -50,7 +50,6 @@ class ResourceGridCore:
         self.obs_dim = config.obs_dim
         self.state_dim = config.obs_dim + (0 if config.clock else 1)
         n_cells = rows * cols
-        self.n_cells = n_cells
         nxt = np.full((n_cells, N_ACTIONS), -1, dtype=np.int64)
         for r in range(rows):
             for c in range(cols):
