@@ -69,5 +69,12 @@ def test_mean_ci95_by_hand() -> None:
 def test_mean_ci95_of_constants_and_of_one_run() -> None:
     assert mean_ci95([-5.0] * 4) == (-5.0, 0.0)
     assert mean_ci95([3.25]) == (3.25, 0.0)
-    with pytest.raises(ValueError, match="at least one value"):
+    with pytest.raises(ValueError, match=r"^mean_ci95 needs at least one value$"):
         mean_ci95([])
+
+
+def test_t_cdf_at_the_infinities() -> None:
+    """The limits are exact (the incomplete beta's ends, not its continued fraction)."""
+    for df in (1, 4, 30):
+        assert t_cdf(math.inf, df) == 1.0
+        assert t_cdf(-math.inf, df) == 0.0
