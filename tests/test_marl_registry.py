@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import re
 from importlib import metadata
+from types import SimpleNamespace
 
 import pytest
 
@@ -46,11 +48,48 @@ def test_duplicates_are_rejected_loudly(monkeypatch) -> None:
         fresh.names()
 
 
+def _refused(message: str):
+    return pytest.raises(RegistryError, match=f"^{re.escape(message)}$")
+
+
+def test_a_duplicate_names_both_origins_in_full(monkeypatch) -> None:
+    reg = Registry("mixer", "relnet_marl.mixers")
+    reg.register("vdn", object())
+    with _refused("duplicate mixer 'vdn': defined built in and again built in"):
+        reg.register("vdn", object())
+    value = "acme.mixers:VDN"
+    plugins = [
+        SimpleNamespace(name="vdn", value=value, dist=SimpleNamespace(name="acme-mixers")),
+        SimpleNamespace(name="vdn", value=value, dist=None),
+    ]
+    for plugin, where in zip(plugins, [f"{value!r} of acme-mixers", repr(value)], strict=True):
+        monkeypatch.setattr(registry_module.metadata, "entry_points", lambda group, p=plugin: [p])
+        fresh = Registry("mixer", "relnet_marl.mixers")
+        fresh.register("vdn", object())
+        with _refused(f"duplicate mixer 'vdn': defined built in and again by entry point {where}"):
+            fresh.names()
+
+
 def test_unknown_names_list_the_known_ones() -> None:
     reg = Registry("aggregator", "relnet_marl.nothing_here")
-    reg.register("sum", object())
-    with pytest.raises(RegistryError, match=r"unknown aggregator 'x' \(known: sum\)"):
+    with _refused("unknown aggregator 'x' (known: none)"):
         reg.get("x")
+    reg.register("sum", object())
+    reg.register("relational", object())
+    with _refused("unknown aggregator 'x' (known: relational, sum)"):
+        reg.get("x")
+
+
+def test_the_decorator_registers_and_returns_the_object() -> None:
+    reg = Registry("mixer", "relnet_marl.nothing_here")
+
+    @reg("mine")
+    class Mine:
+        pass
+
+    assert isinstance(Mine, type)  # the class itself, not what register returned instead
+    assert reg.get("mine") is Mine
+    assert reg.names() == ["mine"]
 
 
 def test_builtin_registries() -> None:

@@ -266,4 +266,11 @@ def test_tensorboard_scalars_match_the_metrics(tmp_path) -> None:
     for step, value in logged.items():
         expected = np.mean([float(r[step - 1]["test_blue"]) for r in rows])
         assert value == pytest.approx(expected)
-    assert len(events.Scalars("train/red")) == 12
+    for tag in ("train/red", "train/blue", "train/loss"):
+        assert [e.step for e in events.Scalars(tag)] == list(range(1, 13))
+
+
+def test_no_tensorboard_events_when_it_is_off(tmp_path) -> None:
+    pytest.importorskip("tensorboard")
+    Trainer(_config(run__episodes=2, run__tensorboard=False)).train(out_dir=tmp_path)
+    assert not (tmp_path / "tensorboard").exists()
