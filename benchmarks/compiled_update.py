@@ -38,20 +38,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from relnet_marl.learner import Batch, Learner
 from relnet_marl.mixers import VDNMixer
 from relnet_marl.runner import Trainer, flushing_denormals
-from train_throughput import config_for, update_floor
-
-
-def wall_best(fn: Callable[[], object], loops: int = 300, repeats: int = 5) -> float:
-    """Best per-call wall seconds of ``fn()`` over ``repeats`` loops of ``loops`` calls."""
-    for _ in range(loops // 3):
-        fn()
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        for _ in range(loops):
-            fn()
-        best = min(best, (time.perf_counter() - start) / loops)
-    return best
+from train_throughput import best_time, config_for, update_floor
 
 
 def compiled_step(learner: Learner, batch: Batch) -> Callable[[], torch.Tensor]:
@@ -146,8 +133,8 @@ def measure(seeds: int) -> dict[str, float]:
             step()
             compile_s[cache_state] = time.perf_counter() - start
         max_diff = check_same_update(trainer, batch)
-        eager_s = wall_best(lambda: learner.update(batch))
-        compiled_s = wall_best(step)
+        eager_s = best_time(lambda: learner.update(batch), timer=time.perf_counter)
+        compiled_s = best_time(step, timer=time.perf_counter)
         stacks, batch_size = seeds * net.n_agents, batch["alive"].shape[1]
         floor = update_floor(list(net.widths), stacks, batch_size, net.flat_P.numel())
     return {

@@ -109,19 +109,21 @@ def flops_per_update(widths: list[int], stacks: int, batch: int) -> float:
     return flops
 
 
-def best_time(fn, repeats: int = 7, min_seconds: float = 0.02) -> float:
-    """Best per-call seconds of ``fn()`` over ``repeats`` timed loops."""
+def best_time(fn, repeats: int = 7, min_seconds: float = 0.02, timer=None) -> float:
+    """Best per-call seconds of ``fn()`` over ``repeats`` timed loops, by ``timer``
+    (default: this benchmark's ``clock``, CPU time unless ``--wall``)."""
+    timer = timer or clock
     fn()
-    n, start = 1, clock()
-    while clock() - start < min_seconds / 4 and n < 1 << 16:
+    n, start = 1, timer()
+    while timer() - start < min_seconds / 4 and n < 1 << 16:
         fn()
         n += 1
     best = float("inf")
     for _ in range(repeats):
-        start = clock()
+        start = timer()
         for _ in range(n):
             fn()
-        best = min(best, (clock() - start) / n)
+        best = min(best, (timer() - start) / n)
     return best
 
 

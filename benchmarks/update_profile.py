@@ -75,7 +75,8 @@ def op_profile(trainer: Trainer, batch: dict, steps: int = 200) -> dict[str, dic
 
     learner = trainer.learner
     with flushing_denormals():
-        measured_us = 1e6 * best_time(lambda: learner.update(batch))
+        # wall clock, as the profiled loop below is timed
+        measured_us = 1e6 * best_time(lambda: learner.update(batch), timer=time.perf_counter)
         with torch_profile(activities=[ProfilerActivity.CPU]) as prof:
             start = time.perf_counter()
             for _ in range(steps):
