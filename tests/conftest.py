@@ -1,4 +1,10 @@
-"""Shared fixtures: every env variant the API tests run over."""
+"""Shared fixtures: every env variant the API tests run over.
+
+Every test computes in portable numerics (``relnet_marl.numerics``), set here before torch
+computes anything, in this process and in every process it starts: the suite's numbers are
+the same on every x86-64 machine with AVX2, whatever its vendor or the caller's
+``MKL_CBWR`` / ``ATEN_CPU_CAPABILITY``.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,11 @@ import itertools
 
 import pytest
 
-from relnet_envs.resource_grid.scenarios import SCENARIOS
+from relnet_marl import numerics
+
+numerics.request("portable")
+
+from relnet_envs.resource_grid.scenarios import SCENARIOS  # noqa: E402 (after the numerics)
 
 SWITCH_VARIANTS = [
     {"n_agents": n, "full_observable": full, "clock": clock}

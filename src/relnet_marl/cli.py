@@ -171,6 +171,10 @@ EXAMPLES = {
     "reproduce": [
         ("the experiments of the paper's Tables I and II", "relnet reproduce --list"),
         (
+            "your rerun beside the committed results (exit status 1 where they differ)",
+            "relnet reproduce --check results/mine",
+        ),
+        (
             "two of them, 10 seeds each, then their tables and figures",
             "relnet reproduce switch2-b rc-c --seeds 10 --out results/mine",
         ),
@@ -329,6 +333,18 @@ def _build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--address", help="ray: address of a running cluster to join")
     rep.add_argument("--episodes", type=int, help="override every budget (previews, smoke tests)")
     rep.add_argument("--list", action="store_true", help="list the experiments and exit")
+    rep.add_argument(
+        "--check",
+        metavar="DIR",
+        help="compare a finished reproduction in DIR with --against (bytes where both ran"
+        " portable numerics on the same torch, else statistics); exit status 1 if they differ",
+    )
+    rep.add_argument(
+        "--against",
+        default="results/paper",
+        metavar="DIR",
+        help="--check: the results to compare with (default results/paper, the committed ones)",
+    )
 
     report = _command(sub, "report", "rebuild tables and figures from finished runs")
     report.add_argument("dirs", nargs="+", metavar="DIR", help="reproduce output directories")
@@ -540,16 +556,27 @@ def _cmd_solve(args: argparse.Namespace) -> None:
         print("  " + " ".join(f"{a}={v:.2f}" for a, v in outcome.items()))
 
 
-def _cmd_reproduce(args: argparse.Namespace) -> None:
+def _cmd_reproduce(args: argparse.Namespace) -> int:
     from relnet_marl.experiments import EXPERIMENTS
     from relnet_marl.reproduce import reproduce
 
+    if args.check:
+        from relnet_marl.compare import check, table
+
+        checks = check(Path(args.check), Path(args.against))
+        print(table(checks))
+        differ = [c.id for c in checks if c.verdict == "DIFFERS"]
+        if differ:
+            print(
+                f"relnet: {len(differ)} experiment(s) differ: {', '.join(differ)}", file=sys.stderr
+            )
+        return 1 if differ else 0
     if args.list:
         for exp in EXPERIMENTS.values():
             where = exp.scenario or f"{exp.n_agents} agents"
             freeze = f", freeze {','.join(exp.freeze)}" if exp.freeze else ""
             print(f"{exp.id:18} {exp.env} {where}, graph {exp.graph}, {exp.episodes} ep{freeze}")
-        return
+        return 0
     if args.episodes is not None and args.episodes < 1:
         raise UsageError(f"--episodes must be positive, got {args.episodes}")
     seeds = [int(s) for s in _seeds(args.seeds).split(",")]
@@ -565,6 +592,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> None:
     failed = [o for o in outcomes if o.status == "failed"]
     for o in failed:
         print(f"relnet: experiment {o.id} failed: {o.error}", file=sys.stderr)
+    return 0
 
 
 def _cmd_report(args: argparse.Namespace) -> None:
@@ -592,7 +620,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _build_parser()
     try:
         args = parser.parse_args(argv)
-        COMMANDS[args.command](args)
+        status = COMMANDS[args.command](args)
     except (UsageError, ConfigError, ValueError, OSError) as exc:
         message = first_line(exc) or type(exc).__name__
         print(f"relnet: error: {message}", file=sys.stderr)
@@ -600,7 +628,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("relnet: interrupted", file=sys.stderr)
         return 130
-    return 0
+    return status or 0
 
 
 if __name__ == "__main__":

@@ -23,6 +23,8 @@ from typing import Any
 
 import yaml
 
+from relnet_marl.numerics import MODES
+
 
 class ConfigError(ValueError):
     """A bad key or value; the message is meant for the user."""
@@ -173,6 +175,11 @@ class RunConfig:
     add synchronisation (measured 7x slower with two on a 2-core machine)."""
     tensorboard: bool = True
     """Also log to TensorBoard in the run directory when ``tensorboard`` is installed."""
+    numerics: str = "native"
+    """``portable``: MKL and ATen pinned to kernels every x86-64 CPU with AVX2 runs alike
+    (``relnet_marl.numerics``), so a config gives the same bits on any such machine (the
+    paper's presets and ``relnet reproduce`` use it); ``native``: the machine's own kernels,
+    the same bits on this machine only, and measured 1.3x faster on the main job."""
 
 
 @dataclass
@@ -308,6 +315,10 @@ def validate(config: TrainConfig) -> None:
         (len(run.seeds) > 0, "run.seeds must name at least one seed"),
         (len(set(run.seeds)) == len(run.seeds), f"run.seeds has duplicates: {list(run.seeds)}"),
         (run.threads > 0, f"run.threads must be positive, got {run.threads}"),
+        (
+            run.numerics in MODES,
+            f"run.numerics must be one of {', '.join(MODES)}, got {run.numerics!r}",
+        ),
         (run.test_every > 0, f"run.test_every must be positive, got {run.test_every}"),
         (
             run.checkpoint_every > 0,

@@ -58,6 +58,7 @@ class Experiment:
         cfg.run.freeze = self.freeze
         cfg.run.seeds = seeds
         cfg.run.tensorboard = False
+        cfg.run.numerics = "portable"  # the committed numbers, on any x86-64 machine with AVX2
         for key, value in self.settings.items():
             cfg.set(key, value)
         return cfg

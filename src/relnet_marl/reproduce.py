@@ -125,7 +125,8 @@ def reproduce(
     todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)
     if todo:
         jobs = {i: (train_local, (i, list(seeds), episodes), runs / i) for i in todo}
-        errors = run_in_dirs(jobs, backend, workers, address, log)
+        (mode,) = {_config(i, seeds, episodes).run.numerics for i in todo}  # one per pool
+        errors = run_in_dirs(jobs, backend, workers, address, log, mode)
         outcomes += [
             Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done") for i in todo
         ]

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from relnet_marl import numerics
 from relnet_marl.aggregators import AGGREGATORS
 from relnet_marl.config import ConfigError, TrainConfig, first_difference, first_line, validate
 from relnet_marl.envs import make_vec_env, resolve_config
@@ -102,6 +103,7 @@ class Trainer:
     def __init__(self, config: TrainConfig, graph: RelationalGraph | None = None) -> None:
         config = resolve_config(config)
         validate(config)
+        numerics.ensure(config.run.numerics)  # before this trainer's first torch operation
         torch.use_deterministic_algorithms(True)
         torch.set_num_threads(config.run.threads)
         self.config = config
@@ -286,6 +288,7 @@ class Trainer:
             "test_episodes": self.config.run.test_episodes,
             "final": final,
             "failed": {str(seed): why for seed, why in sorted(self.failed.items())},
+            "numerics": numerics.record(self.config.run.numerics),
         }
 
     def checkpoint_state(self) -> dict[str, Any]:

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from relnet_marl import numerics
 from relnet_marl.config import BACKENDS, ConfigError, TrainConfig, first_difference
 from relnet_marl.envs import resolve_config
 from relnet_marl.rundir import json_bytes, read_files, write_atomic, write_files
@@ -102,8 +103,11 @@ def run_ray_jobs(
     address: str | None,
     log: Callable[[str], None],
     done: Callable[[str, Any], None] | None = None,
+    env: dict[str, str] | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
-    """``run_jobs`` on Ray: each job a task of one CPU, retried if its worker dies."""
+    """``run_jobs`` on Ray: each job a task of one CPU, retried if its worker dies, in a
+    worker process started with ``env`` in its environment (a cluster's workers do not
+    inherit the driver's)."""
     try:
         import ray  # an optional extra
     except ImportError:
@@ -117,7 +121,12 @@ def run_ray_jobs(
     try:
         refs = {}
         for key, (fn, args) in jobs.items():
-            task = ray.remote(num_cpus=1, max_retries=MAX_RETRIES, retry_exceptions=False)(fn)
+            task = ray.remote(
+                num_cpus=1,
+                max_retries=MAX_RETRIES,
+                retry_exceptions=False,
+                runtime_env={"env_vars": env} if env else None,
+            )(fn)
             refs[task.remote(*args)] = key
         results: dict[str, Any] = {}
         errors: dict[str, str] = {}
@@ -144,11 +153,14 @@ def run_in_dirs(
     workers: int,
     address: str | None,
     log: Callable[[str], None],
+    numerics_mode: str = "native",
 ) -> dict[str, str]:
     """Run jobs that each train into a run directory, on either backend, logging each as it
-    finishes (its files already in its run directory). Returns errors."""
+    finishes (its files already in its run directory). Every job's process computes in
+    ``numerics_mode`` from its start (``relnet_marl.numerics``). Returns errors."""
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
+    numerics.request(numerics_mode)  # inherited by the processes started from here
 
     def done(key: str, start: int) -> None:
         log(f"{key}: done" + (f" (resumed from episode {start})" if start else ""))
@@ -166,7 +178,7 @@ def run_in_dirs(
         key: (in_scratch, (fn, args, read_files(run_dir)))
         for key, (fn, args, run_dir) in jobs.items()
     }
-    return run_ray_jobs(remote, address, log, landed)[1]
+    return run_ray_jobs(remote, address, log, landed, numerics.environment(numerics_mode))[1]
 
 
 def split_seeds(seeds: Sequence[int], workers: int) -> list[tuple[int, ...]]:
@@ -272,7 +284,7 @@ def train_split(
         part_dir.mkdir(parents=True, exist_ok=True)  # the split is on disk before any job
         jobs[f"worker {k} (seeds {list(seeds)})"] = (fn, (part.to_dict(),), part_dir)
 
-    errors = run_in_dirs(jobs, backend, workers, address, log)
+    errors = run_in_dirs(jobs, backend, workers, address, log, config.run.numerics)
     if errors:
         key, why = next(iter(errors.items()))
         raise ValueError(f"{key} failed: {why}; the others' progress is kept (--resume)")

@@ -1,0 +1,153 @@
+"""Claims of the form "in every seed", measured under several arithmetic paths.
+
+Switch amplifies the last bit of a floating-point result into another policy, so a claim
+measured on one machine's rounding may not hold on another's. Each path below is a
+stand-in for another machine, runnable on this one: portable numerics (every machine's
+path, ``relnet_marl.numerics``), the machine's own kernels, and two other pins of MKL's
+branch and ATen's kernels. Every claim's run is trained under every path, as a fresh
+``relnet train`` process with ``run.numerics=native`` and the path's variables in its
+environment (so relnet leaves them as they are), and the share of seeds for which the
+claim holds is recorded.
+
+The claims: the README's main job (switch2-b, 10 seeds: red 3.8, blue 4.4) and the runs of
+``tests/test_marl_learning.py`` (taken from that module, so they are the tests' own).
+
+    python benchmarks/arithmetic_paths.py                 # writes results/numerics/
+    python benchmarks/arithmetic_paths.py --claims qmix --paths native
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tests.test_marl_learning import CLI_DEFAULTS, RUNS  # noqa: E402 (the tests' own runs)
+
+PATHS = {
+    "portable": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2"},
+    "native": {},
+    "mkl_compatible_aten_default": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default"},
+    "mkl_auto_strict_aten_default": {"MKL_CBWR": "AUTO,STRICT", "ATEN_CPU_CAPABILITY": "default"},
+}
+"""Arithmetic paths: the environment each run starts with (native: neither variable)."""
+
+Final = dict[str, dict]
+
+
+def _each(values: dict[str, float]) -> Callable[[Final], list[bool]]:
+    """Per seed: every named agent's final greedy reward is exactly its value."""
+
+    def holds(final: Final) -> list[bool]:
+        seeds = zip(*(final[a]["per_seed"] for a in values), strict=True)
+        targets = list(values.values())
+        return [all(abs(v - t) < 1e-6 for v, t in zip(s, targets, strict=True)) for s in seeds]
+
+    return holds
+
+
+def _collective_at_least(floor: float) -> Callable[[Final], list[bool]]:
+    def holds(final: Final) -> list[bool]:
+        seeds = zip(*(f["per_seed"] for f in final.values()), strict=True)
+        return [None not in s and sum(s) >= floor - 1e-6 for s in seeds]
+
+    return holds
+
+
+def _settings_argv(settings: dict) -> list[str]:
+    return [a for key, value in settings.items() for a in ("--set", f"{key}={value}")]
+
+
+CLAIMS = {
+    "main_job": (
+        ["--experiment", "switch2-b", "--seeds", "10"],
+        _each({"red": 3.8, "blue": 4.4}),
+        "README's main job: red 3.8, blue 4.4",
+    ),
+    "switch_b_cli": (
+        CLI_DEFAULTS,
+        _each({"red": 3.8, "blue": 4.4}),
+        "Switch (b): red 3.8, blue 4.4",
+    ),
+    "switch_c": (
+        _settings_argv(RUNS["switch", "c"]),
+        _each({"red": 4.4, "blue": 3.9}),
+        "Switch (c): red 4.4, blue 3.9",
+    ),
+    "qmix": (
+        _settings_argv(RUNS["switch", "qmix"]),
+        _collective_at_least(8.2),
+        "qmix_bounded on Switch: collective >= 8.2",
+    ),
+    "rc_b": (_settings_argv(RUNS["rc", "b"]), _each({"red": -4.0, "blue": 7.0}), "RC (b): -4 / 7"),
+    "rc_c": (_settings_argv(RUNS["rc", "c"]), _each({"red": 9.0, "blue": -2.0}), "RC (c): 9 / -2"),
+}
+
+
+def train(claim: str, path: str) -> tuple[Final, float]:
+    """One claim's run under one path, in a fresh process; its final rewards and wall time."""
+    argv, _, _ = CLAIMS[claim]
+    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
+    env.update(PATHS[path])
+    with tempfile.TemporaryDirectory() as tmp:
+        command = [sys.executable, "-m", "relnet_marl.cli", "train", *argv]
+        command += ["--set", "run.numerics=native", "--workers", "1", "--no-progress"]
+        start = time.perf_counter()
+        subprocess.run([*command, "--out", tmp], env=env, check=True, capture_output=True)
+        wall = time.perf_counter() - start
+        summary = json.loads((Path(tmp) / "summary.json").read_text())
+    return summary["final"], wall
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--claims", nargs="*", default=list(CLAIMS), choices=list(CLAIMS))
+    parser.add_argument("--paths", nargs="*", default=list(PATHS), choices=list(PATHS))
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--out", default=str(ROOT / "results" / "numerics"))
+    args = parser.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path_json = out / "paths.json"
+    record = json.loads(path_json.read_text()) if path_json.exists() else {}
+    record.setdefault("paths", PATHS)
+    runs = record.setdefault("runs", {})
+    todo = [(c, p) for c in args.claims for p in args.paths]
+    with ThreadPoolExecutor(args.jobs) as pool:  # each job is its own process
+        for (claim, path), (final, wall) in zip(
+            todo, pool.map(lambda cp: train(*cp), todo), strict=True
+        ):
+            holds = CLAIMS[claim][1](final)
+            runs.setdefault(claim, {})[path] = {
+                "holds_per_seed": holds,
+                "per_seed": {a: v["per_seed"] for a, v in final.items()},
+                "wall_s": round(wall, 1),
+            }
+            print(f"{claim:14} {path:30} {sum(holds)}/{len(holds)}", file=sys.stderr)
+            path_json.write_text(json.dumps(record, indent=1) + "\n")
+    lines = ["| claim | " + " | ".join(PATHS) + " | all paths |", "|---" * (len(PATHS) + 2) + "|"]
+    for claim, (_, _, text) in CLAIMS.items():
+        measured = runs.get(claim, {})
+        cells = []
+        for path in PATHS:
+            holds = measured.get(path, {}).get("holds_per_seed")
+            cells.append("" if holds is None else f"{sum(holds)}/{len(holds)}")
+        every = [h for m in measured.values() for h in m["holds_per_seed"]]
+        cells.append(f"{sum(every)} of {len(every)} seed-paths" if every else "")
+        lines.append(f"| {text} | " + " | ".join(cells) + " |")
+    (out / "paths.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
