@@ -1,12 +1,13 @@
-"""Apply each of issue 19's one-line bugs by hand and check that the fast tier fails.
+"""Apply one-line bugs by hand and check that the fast tier (or the tests named) fails.
 
     python scripts/hand_bugs.py            # every bug below
     python scripts/hand_bugs.py 3 5        # only bugs 3 and 5 (numbers from the table)
 
 For each bug: copy ``src/`` to a scratch directory, change the one line there (the work
-tree is never touched), run ``python -m pytest -m "not slow" -x -q`` with that copy first
-on ``PYTHONPATH`` (subprocesses and spawned workers inherit it), and print the first
-failing test. A bug that the fast tier lets through is reported as SURVIVED and makes
+tree is never touched), run ``python -m pytest -m "not slow" -x -q`` (on the test files a
+bug names, else the whole fast tier) with that copy first on ``PYTHONPATH`` (subprocesses
+and spawned workers inherit it), and print the first failing test. A bug that the tests
+let through is reported as SURVIVED and makes
 the exit status 1. docs/mutation.md keeps the table of results.
 """
 
@@ -23,8 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PYTEST_ARGS = ["-p", "no:cacheprovider"]
 
-# (what, file under src/, the line as it is, the line with the bug)
-BUGS = [
+# (what, file under src/, the line as it is, the line with the bug[, the tests that judge it])
+BUGS: list[tuple] = [
     (
         "a time-limit truncation treated as termination (rollout)",
         "relnet_marl/rollout.py",
@@ -91,10 +92,82 @@ BUGS = [
         "mask[:, :, LEFT] &= ~self.vertical_A",
         "pass",
     ),
+    # Issue 28's kinds: schedules one episode off, explicit falsy values replaced.
+    (
+        "target networks copied one episode late",
+        "relnet_marl/runner.py",
+        "if self.episode % self.config.learner.target_every == 0:",
+        "if (self.episode - 1) % self.config.learner.target_every == 0:",
+        ["tests/test_schedules.py"],
+    ),
+    (
+        "an agent frozen one episode early",
+        "relnet_marl/runner.py",
+        "if self.episode in self.freeze_at:",
+        "if self.episode + 1 in self.freeze_at:",
+        ["tests/test_schedules.py"],
+    ),
+    (
+        "no greedy test after the last episode",
+        "relnet_marl/runner.py",
+        "if self.episode % run.test_every == 0 or last:",
+        "if self.episode % run.test_every == 0:",
+        ["tests/test_schedules.py"],
+    ),
+    (
+        "checkpoints one episode late",
+        "relnet_marl/runner.py",
+        "if self.episode % run.checkpoint_every == 0 or last:",
+        "if self.episode % run.checkpoint_every == 1 or last:",
+        ["tests/test_schedules.py"],
+    ),
+    (
+        "epsilon annealed over one episode more",
+        "relnet_marl/runner.py",
+        "return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(1.0, episode / span)",
+        "return cfg.eps_start + (cfg.eps_end - cfg.eps_start) * min(1.0, episode / (span + 1))",
+        ["tests/test_schedules.py"],
+    ),
+    (
+        "an explicit falsy setting replaced by the measured default",
+        "relnet_marl/envs.py",
+        "if getattr(getattr(resolved, section), name) is None:",
+        "if not getattr(getattr(resolved, section), name):",
+        ["tests/test_explicit_values.py"],
+    ),
+    (
+        "an explicit env keyword argument overridden by the entry's default",
+        "relnet_marl/envs.py",
+        "return {**lookup(config.name).defaults, **config.kwargs}",
+        "return {**config.kwargs, **lookup(config.name).defaults}",
+        ["tests/test_explicit_values.py"],
+    ),
+    # Issue 24: portable numerics.
+    (
+        "portable numerics pin MKL's AVX2 branch (AUTO on non-Intel CPUs)",
+        "relnet_marl/numerics.py",
+        'PORTABLE_ENV = {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2"}',
+        'PORTABLE_ENV = {"MKL_CBWR": "AVX2,STRICT", "ATEN_CPU_CAPABILITY": "avx2"}',
+        ["tests/test_numerics.py"],
+    ),
+    (
+        "Ray tasks started without the portable variables",
+        "relnet_marl/workers.py",
+        'runtime_env={"env_vars": env} if env else None,',
+        "runtime_env=None,",
+        ["tests/test_numerics.py"],
+    ),
+    (
+        "the trainer leaves the kernels as they are",
+        "relnet_marl/runner.py",
+        "numerics.ensure(config.run.numerics)  # before this trainer's first torch operation",
+        "pass",
+        ["tests/test_numerics.py"],
+    ),
 ]
 
 
-def check(number: int, what: str, path: str, old: str, new: str) -> bool:
+def check(number: int, what: str, path: str, old: str, new: str, tests: tuple = ()) -> bool:
     with tempfile.TemporaryDirectory(prefix="relnet-bug-") as tmp:
         src = Path(tmp) / "src"
         shutil.copytree(ROOT / "src", src)
@@ -104,7 +177,7 @@ def check(number: int, what: str, path: str, old: str, new: str) -> bool:
         target.write_text(text.replace(old, new))
         env = {**os.environ, "PYTHONPATH": str(src)}
         done = subprocess.run(
-            [sys.executable, "-m", "pytest", "-m", "not slow", "-x", "-q", *PYTEST_ARGS],
+            [sys.executable, "-m", "pytest", "-m", "not slow", "-x", "-q", *PYTEST_ARGS, *tests],
             cwd=ROOT,
             env=env,
             capture_output=True,

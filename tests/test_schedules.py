@@ -1,0 +1,112 @@
+"""Schedules happen on the exact episode the docs name, not one early or late: each is
+checked right before and right after the episode it is due on.
+
+- target copies: after every ``learner.target_every``-th episode (``Trainer.train_episode``);
+- freezing ``agent@E``: the agent still learns on episode E and never after it;
+- greedy tests: every ``run.test_every`` episodes and after the last;
+- checkpoints: every ``run.checkpoint_every`` episodes and after the last;
+- epsilon: linear from ``eps_start`` over ``anneal_fraction`` of the budget, then ``eps_end``.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from pathlib import Path
+
+import pytest
+import torch
+
+from relnet_marl.config import TrainConfig
+from relnet_marl.rundir import RunWriter
+from relnet_marl.runner import Trainer
+
+
+def _config(**settings: object) -> TrainConfig:
+    config = TrainConfig()
+    base = {
+        "run.seeds": "0,1",
+        "run.episodes": 10,
+        "network.hidden": "16",
+        "run.tensorboard": False,
+    }
+    for key, value in {**base, **settings}.items():
+        config.set(key, value)
+    return config
+
+
+def _online_and_target(trainer: Trainer) -> tuple[torch.Tensor, torch.Tensor]:
+    learner = trainer.learner
+    return learner.net.flat_P.detach().clone(), learner.target_net.flat_P.detach().clone()
+
+
+@pytest.mark.parametrize("every", [1, 3, 4])
+def test_target_networks_are_copied_after_every_nth_episode_exactly(every: int) -> None:
+    trainer = Trainer(_config(**{"learner.target_every": every}))
+    copied = None
+    for episode in range(1, 10):
+        trainer.train_episode()
+        online, target = _online_and_target(trainer)
+        if episode % every == 0:
+            assert torch.equal(target, online), f"no copy after episode {episode}"
+            copied = online
+        else:  # the online network moved on; the target holds the last copy
+            assert not torch.equal(target, online), f"a copy after episode {episode}"
+            initial = Trainer(_config(**{"learner.target_every": every}))
+            held = copied if copied is not None else _online_and_target(initial)[1]
+            assert torch.equal(target, held), f"episode {episode}"
+
+
+def _agent_weights(trainer: Trainer, agent: int) -> list[torch.Tensor]:
+    return [p[:, agent].detach().clone() for p in trainer.learner.net.parameters()]
+
+
+def _moved(before: list[torch.Tensor], after: list[torch.Tensor]) -> bool:
+    return not all(torch.equal(a, b) for a, b in zip(before, after, strict=True))
+
+
+@pytest.mark.parametrize("at", [1, 4])
+def test_a_frozen_agent_learns_on_its_episode_and_never_after(at: int) -> None:
+    """``blue@AT``: blue's weights change in each episode up to AT and in none after;
+    red's go on changing."""
+    trainer = Trainer(_config(**{"run.freeze": f"blue@{at}"}))
+    red, blue = [_agent_weights(trainer, 0)], [_agent_weights(trainer, 1)]
+    for _ in range(at + 3):
+        trainer.train_episode()
+        red.append(_agent_weights(trainer, 0))
+        blue.append(_agent_weights(trainer, 1))
+    assert [_moved(a, b) for a, b in itertools.pairwise(blue)] == [True] * at + [False] * 3
+    assert all(_moved(a, b) for a, b in itertools.pairwise(red))
+
+
+def test_greedy_tests_on_every_nth_episode_and_the_last(tmp_path: Path) -> None:
+    Trainer(_config(**{"run.test_every": 4, "learner.grad_steps": 0})).train(tmp_path)
+    rows = list(csv.DictReader((tmp_path / "metrics_seed0.csv").open()))
+    assert [int(r["episode"]) for r in rows if r["test_red"]] == [4, 8, 10]
+
+
+@pytest.mark.parametrize(
+    ("every", "expected"), [(4, [4, 8, 10]), (5, [5, 10]), (1, list(range(1, 11)))]
+)
+def test_checkpoints_on_every_nth_episode_and_the_last(
+    tmp_path: Path, monkeypatch, every: int, expected: list[int]
+) -> None:
+    saved: list[int] = []
+    checkpoint = RunWriter.checkpoint
+
+    def recording(self: RunWriter) -> None:
+        saved.append(self.trainer.episode)
+        checkpoint(self)
+
+    monkeypatch.setattr(RunWriter, "checkpoint", recording)
+    config = _config(**{"run.checkpoint_every": every, "learner.grad_steps": 0})
+    Trainer(config).train(tmp_path)
+    assert saved == expected
+
+
+def test_epsilon_reaches_its_floor_on_the_last_annealing_episode() -> None:
+    """anneal_fraction 0.4 of 10 episodes: 1.0 at episode 0, linear, 0.05 from episode 4 on."""
+    trainer = Trainer(_config(**{"exploration.anneal_fraction": 0.4}))
+    eps = [trainer.epsilon(e) for e in range(10)]
+    assert eps[:5] == pytest.approx([1.0, 0.7625, 0.525, 0.2875, 0.05])
+    assert eps[4:] == pytest.approx([0.05] * 6, abs=1e-15)  # then it stays
