@@ -19,7 +19,21 @@ pytestmark = pytest.mark.skipif(
 )
 
 
-NOT_YET_PORTABLE: list[str] = []
+NOT_YET_PORTABLE = [
+    "rc_rm-c",
+    "rc_rm-b",
+    "drc_rm-vdn",
+    "drc_rm-c",
+    "rc_bc-vdn",
+    "rc_bc-b",
+    "switch3-vdn",
+    "switch3-e",
+    "switch3-f",
+    "switch3-g",
+    "switch4-vdn",
+    "switch4-i",
+    "switch4-i-frozen",
+]
 """Committed runs made on an Intel Xeon's native kernels before portable numerics, not yet
 rerun (docs/reproduction.md lists them too)."""
 
