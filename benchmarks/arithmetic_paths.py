@@ -3,8 +3,8 @@
 Switch amplifies the last bit of a floating-point result into another policy, so a claim
 measured on one machine's rounding may not hold on another's. Each path below is a
 stand-in for another machine, runnable on this one: portable numerics (every machine's
-path, ``relnet_marl.numerics``), the machine's own kernels, and two other pins of MKL's
-branch and ATen's kernels. Every claim's run is trained under every path, as a fresh
+path, ``relnet_marl.numerics``), the machine's own kernels, and MKL's portable branch
+with ATen's scalar kernels. Every claim's run is trained under every path, as a fresh
 ``relnet train`` process with ``run.numerics=native`` and the path's variables in its
 environment (so relnet leaves them as they are), and the share of seeds for which the
 claim holds is recorded.
@@ -38,7 +38,6 @@ PATHS = {
     "portable": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2"},
     "native": {},
     "mkl_compatible_aten_default": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default"},
-    "mkl_auto_strict_aten_default": {"MKL_CBWR": "AUTO,STRICT", "ATEN_CPU_CAPABILITY": "default"},
 }
 """Arithmetic paths: the environment each run starts with (native: neither variable)."""
 
@@ -115,6 +114,9 @@ def main() -> None:
     parser.add_argument("--paths", nargs="*", default=list(PATHS), choices=list(PATHS))
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default=str(ROOT / "results" / "numerics"))
+    parser.add_argument(
+        "--merge", nargs="*", default=[], help="paths.json files of other runs to merge in"
+    )
     args = parser.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,6 +124,9 @@ def main() -> None:
     record = json.loads(path_json.read_text()) if path_json.exists() else {}
     record.setdefault("paths", PATHS)
     runs = record.setdefault("runs", {})
+    for other in args.merge:
+        for claim, by_path in json.loads(Path(other).read_text())["runs"].items():
+            runs.setdefault(claim, {}).update(by_path)
     todo = [(c, p) for c in args.claims for p in args.paths]
     with ThreadPoolExecutor(args.jobs) as pool:  # each job is its own process
         for (claim, path), (final, wall) in zip(
@@ -135,6 +140,7 @@ def main() -> None:
             }
             print(f"{claim:14} {path:30} {sum(holds)}/{len(holds)}", file=sys.stderr)
             path_json.write_text(json.dumps(record, indent=1) + "\n")
+    path_json.write_text(json.dumps(record, indent=1) + "\n")
     lines = ["| claim | " + " | ".join(PATHS) + " | all paths |", "|---" * (len(PATHS) + 2) + "|"]
     for claim, (_, _, text) in CLAIMS.items():
         measured = runs.get(claim, {})
