@@ -24,8 +24,6 @@ NOT_YET_PORTABLE = [
     "rc_rm-b",
     "drc_rm-vdn",
     "drc_rm-c",
-    "rc_bc-vdn",
-    "rc_bc-b",
     "switch3-vdn",
     "switch3-e",
     "switch3-f",
