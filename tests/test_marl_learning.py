@@ -1,6 +1,12 @@
 """Learning outcomes: RA-VDN's graph decides the team behaviour, as the exact solver says;
 QMIX (bounded) learns Switch's coordination in some seeds.
 
+"In every seed" is asserted only for outcomes that held in every seed under each of the
+three arithmetic paths measured (portable, an AMD EPYC's native kernels, MKL COMPATIBLE
+with ATen's scalar kernels: ``benchmarks/arithmetic_paths.py``, which trains these very
+runs, and docs/reproduction.md#claims-under-other-arithmetic); the suite itself computes
+in portable numerics (conftest).
+
 These train real populations, so they are the slowest tests of the trainer. The five
 runs (two worlds x two graphs, and QMIX on Switch) are independent processes, two at a
 time: one per core.
