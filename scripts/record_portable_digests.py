@@ -10,7 +10,6 @@ Rerun only when a change is meant to change the arithmetic (and say so in its co
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
@@ -19,6 +18,8 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+
+from relnet_marl.compare import metrics_digests
 
 ROOT = Path(__file__).resolve().parents[1]
 TAIL = "--seeds 2 --workers 1 --no-progress --set run.numerics=portable --out DIR"
@@ -53,12 +54,7 @@ def main() -> None:
             subprocess.run(
                 [sys.executable, "-m", "relnet_marl.cli", *argv[1:]], env=env, check=True
             )
-            digests = {
-                p.name.removeprefix("metrics_seed").removesuffix(".csv"): hashlib.sha256(
-                    p.read_bytes()
-                ).hexdigest()
-                for p in sorted(out.glob("metrics_seed*.csv"))
-            }
+            digests = metrics_digests(out)
             numerics = json.loads((out / "summary.json").read_text())["numerics"]
         runs.append({"id": run_id, "command": command, "metrics_sha256": digests})
         print(run_id, digests, file=sys.stderr)

@@ -9,7 +9,6 @@ the project's shared data; see its ``what``)."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shlex
@@ -20,6 +19,7 @@ from pathlib import Path
 import pytest
 
 from relnet_marl import numerics
+from relnet_marl.compare import metrics_digests
 from relnet_marl.config import ConfigError, TrainConfig
 from relnet_marl.runner import Trainer
 
@@ -48,12 +48,7 @@ def relnet_digests(command: str, out: Path, env: dict[str, str], *extra: str) ->
     assert argv[0] == "relnet"
     argv = [sys.executable, "-m", "relnet_marl.cli", *argv[1:], *extra]
     subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
-    return {
-        path.name.removeprefix("metrics_seed").removesuffix(".csv"): hashlib.sha256(
-            path.read_bytes()
-        ).hexdigest()
-        for path in out.glob("metrics_seed*.csv")
-    }
+    return metrics_digests(out)
 
 
 def _portable_here() -> str | None:
