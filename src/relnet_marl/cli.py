@@ -91,7 +91,7 @@ def _seeds(text: str) -> str:
 EXAMPLES = {
     "relnet": [
         (
-            "the paper's Switch-2 experiment with graph (b): 10 seeds, 2-4 minutes",
+            "the paper's Switch-2 experiment with graph (b): 10 seeds, 3-7 minutes",
             "relnet train --experiment switch2-b --seeds 10 --out runs/switch2_b",
         ),
         (
