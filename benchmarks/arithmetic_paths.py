@@ -29,13 +29,15 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from relnet_marl import numerics
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tests.test_marl_learning import CLI_DEFAULTS, RUNS  # noqa: E402 (the tests' own runs)
 
 PATHS = {
-    "portable": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "avx2"},
+    "portable": numerics.PORTABLE_ENV,
     "native": {},
     "mkl_compatible_aten_default": {"MKL_CBWR": "COMPATIBLE", "ATEN_CPU_CAPABILITY": "default"},
 }
@@ -96,7 +98,7 @@ CLAIMS = {
 def train(claim: str, path: str) -> tuple[Final, float]:
     """One claim's run under one path, in a fresh process; its final rewards and wall time."""
     argv, _, _ = CLAIMS[claim]
-    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
+    env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENV}
     env.update(PATHS[path])
     with tempfile.TemporaryDirectory() as tmp:
         command = [sys.executable, "-m", "relnet_marl.cli", "train", *argv]

@@ -20,6 +20,7 @@ import tempfile
 from pathlib import Path
 
 from relnet_marl.compare import metrics_digests
+from relnet_marl.numerics import PORTABLE_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 TAIL = "--seeds 2 --workers 1 --no-progress --set run.numerics=portable --out DIR"
@@ -45,7 +46,7 @@ def _cpu() -> str:
 
 
 def main() -> None:
-    env = {k: v for k, v in os.environ.items() if k not in ("MKL_CBWR", "ATEN_CPU_CAPABILITY")}
+    env = {k: v for k, v in os.environ.items() if k not in PORTABLE_ENV}
     runs = []
     for run_id, command in RUNS.items():
         with tempfile.TemporaryDirectory() as tmp:

@@ -52,14 +52,9 @@ def relnet_digests(command: str, out: Path, env: dict[str, str], *extra: str) ->
 
 
 def _portable_here() -> str | None:
-    """Why the recorded portable digests cannot be expected here (None: they can)."""
-    state = json.loads(
-        python(
-            "import json; from relnet_marl import numerics;"
-            " numerics.request('portable'); print(json.dumps(numerics.active()))",
-            clean_env(),
-        )
-    )
+    """Why the recorded portable digests cannot be expected here (None: they can), from
+    this process, which conftest put in portable numerics."""
+    state = numerics.active()
     why = numerics.unavailable(state)
     if why is None and state["torch"] != PORTABLE["torch"]:
         why = f"torch {state['torch']}; the digests were recorded with torch {PORTABLE['torch']}"

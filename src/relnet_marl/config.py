@@ -179,7 +179,7 @@ class RunConfig:
     """``portable``: MKL and ATen pinned to kernels every x86-64 CPU with AVX2 runs alike
     (``relnet_marl.numerics``), so a config gives the same bits on any such machine (the
     paper's presets and ``relnet reproduce`` use it); ``native``: the machine's own kernels,
-    the same bits on this machine only, and measured 1.3x faster on the main job."""
+    the same bits on this machine only, and measured 1.44-1.60x faster on the main job."""
 
 
 @dataclass

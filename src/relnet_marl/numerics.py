@@ -66,6 +66,7 @@ def request(mode: str) -> None:
     os.environ.update(environment(mode))
 
 
+@functools.cache  # one lookup per process: Trainer and summary ask for every run
 def _mkl_library() -> ctypes.CDLL | None:
     """torch's CPU library, where the wheels link MKL statically (None without MKL)."""
     import torch
@@ -85,8 +86,9 @@ def _mkl_library() -> ctypes.CDLL | None:
 
 def active() -> dict[str, Any]:
     """What this process computes with: ATen's kernels, MKL's reproducibility branch
-    (``None`` where it cannot be read), torch's and MKL's versions. Reading fixes both
-    libraries' choice for the rest of the process, as their first use would."""
+    (``None`` where it cannot be read), torch's release and the machine's architecture.
+    Reading fixes both libraries' choice for the rest of the process, as their first use
+    would."""
     import torch
 
     mkl = None
@@ -112,6 +114,7 @@ def record(mode: str) -> dict[str, Any]:
     return {"mode": mode, "aten": state["aten"], "mkl": state["mkl"], "torch": state["torch"]}
 
 
+@functools.cache  # the CPU does not change while a process runs
 def _has_avx2() -> bool | None:
     """Whether the CPU has AVX2 (None where the kernel does not say)."""
     try:
