@@ -43,17 +43,15 @@ def _online_and_target(trainer: Trainer) -> tuple[torch.Tensor, torch.Tensor]:
 @pytest.mark.parametrize("every", [1, 3, 4])
 def test_target_networks_are_copied_after_every_nth_episode_exactly(every: int) -> None:
     trainer = Trainer(_config(**{"learner.target_every": every}))
-    copied = None
+    held = _online_and_target(trainer)[1]  # the initial target, until the first copy
     for episode in range(1, 10):
         trainer.train_episode()
         online, target = _online_and_target(trainer)
         if episode % every == 0:
             assert torch.equal(target, online), f"no copy after episode {episode}"
-            copied = online
+            held = online
         else:  # the online network moved on; the target holds the last copy
             assert not torch.equal(target, online), f"a copy after episode {episode}"
-            initial = Trainer(_config(**{"learner.target_every": every}))
-            held = copied if copied is not None else _online_and_target(initial)[1]
             assert torch.equal(target, held), f"episode {episode}"
 
 
