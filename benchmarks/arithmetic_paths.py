@@ -9,8 +9,11 @@ with ATen's scalar kernels. Every claim's run is trained under every path, as a 
 environment (so relnet leaves them as they are), and the share of seeds for which the
 claim holds is recorded.
 
-The claims: the README's main job (switch2-b, 10 seeds: red 3.8, blue 4.4) and the runs of
-``tests/marl/test_learning.py`` (taken from that module, so they are the tests' own).
+The claims: the README's main job (switch2-b, 10 seeds: red 3.8, blue 4.4), the runs of
+``tests/marl/test_learning.py`` (taken from that module, so they are the tests' own), and
+every "in every seed" claim the README and docs/reproduction.md make of a paper experiment.
+An experiment's portable column is read from its committed run in results/paper (a fresh
+portable run gives those bytes, tests/cli/test_results.py checks it), unless ``--rerun``.
 
     python benchmarks/arithmetic_paths.py                 # writes results/numerics/
     python benchmarks/arithmetic_paths.py --claims qmix --paths native
@@ -26,7 +29,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 
 from relnet_marl import numerics
@@ -65,6 +68,22 @@ def _collective_at_least(floor: float) -> Callable[[Final], list[bool]]:
     return holds
 
 
+def _order(*agents: str) -> Callable[[Final], list[bool]]:
+    """Per seed: every agent crosses, in the given order (an earlier arrival earns more)."""
+
+    def holds(final: Final) -> list[bool]:
+        seeds = zip(*(final[a]["per_seed"] for a in agents), strict=True)
+        return [all(v > 0 for v in s) and list(s) == sorted(s, reverse=True) for s in seeds]
+
+    return holds
+
+
+def _all_cross(final: Final) -> list[bool]:
+    """Per seed: every agent crosses (an agent left behind ends the episode below zero)."""
+    seeds = zip(*(f["per_seed"] for f in final.values()), strict=True)
+    return [all(v is not None and v > 0 for v in s) for s in seeds]
+
+
 def _settings_argv(settings: dict) -> list[str]:
     return [a for key, value in settings.items() for a in ("--set", f"{key}={value}")]
 
@@ -94,6 +113,39 @@ CLAIMS = {
     "rc_c": (_settings_argv(RUNS["rc", "c"]), _each({"red": 9.0, "blue": -2.0}), "RC (c): 9 / -2"),
 }
 
+EXPERIMENT_CLAIMS = {
+    "switch2-c": (_each({"red": 4.4, "blue": 3.9}), "switch2-c: red 4.4, blue 3.9"),
+    "rc-b": (_each({"red": -4.0, "blue": 7.0}), "rc-b: -4 / 7"),
+    "rc-c": (_each({"red": 9.0, "blue": -2.0}), "rc-c: 9 / -2"),
+    "rc_bc-b": (_each({"red": 5.0, "blue": 8.0}), "rc_bc-b: red 5, blue 8"),
+    "switch3-vdn": (_collective_at_least(12.4), "switch3-vdn: the collective optimum 12.4"),
+    "switch3-g": (_order("green", "blue", "red"), "switch3-g: the order green, blue, red"),
+    "switch4-vdn": (_all_cross, "switch4-vdn: every agent crosses"),
+    "switch4-i": (_each({"yellow": 4.4}), "switch4-i: yellow 4.4"),
+    "rc_rm-b": (_each({"red": -4.0, "blue": 7.0}), "rc_rm-b: -4 / 7"),
+    "rc_rm-c": (_each({"red": 7.0, "blue": -4.0}), "rc_rm-c: 7 / -4"),
+    "drc_rm-vdn": (_each({"red": 6.0, "blue": 6.0}), "drc_rm-vdn: 6 / 6"),
+}
+"""Experiments whose text claims an outcome in every seed: its check and its wording."""
+
+CLAIMS.update(
+    {
+        name: (["--experiment", name, "--seeds", "10"], holds, text)
+        for name, (holds, text) in EXPERIMENT_CLAIMS.items()
+    }
+)
+
+COMMITTED = ROOT / "results" / "paper" / "runs"
+
+
+def committed(claim: str, path: str) -> Final | None:
+    """The committed run's final rewards, when it is this claim's run under this path."""
+    summary = COMMITTED / claim / "summary.json"
+    if claim not in EXPERIMENT_CLAIMS or path != "portable" or not summary.exists():
+        return None
+    record = json.loads(summary.read_text())
+    return record["final"] if record["numerics"]["mode"] == "portable" else None
+
 
 def train(claim: str, path: str) -> tuple[Final, float]:
     """One claim's run under one path, in a fresh process; its final rewards and wall time."""
@@ -117,6 +169,9 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default=str(ROOT / "results" / "numerics"))
     parser.add_argument(
+        "--rerun", action="store_true", help="train portable runs the results commit as well"
+    )
+    parser.add_argument(
         "--merge", nargs="*", default=[], help="paths.json files of other runs to merge in"
     )
     args = parser.parse_args()
@@ -129,19 +184,28 @@ def main() -> None:
     for other in args.merge:
         for claim, by_path in json.loads(Path(other).read_text())["runs"].items():
             runs.setdefault(claim, {}).update(by_path)
-    todo = [(c, p) for c in args.claims for p in args.paths]
+
+    def measure(claim: str, path: str, final: Final, wall: float | None) -> None:
+        holds = CLAIMS[claim][1](final)
+        runs.setdefault(claim, {})[path] = {
+            "holds_per_seed": holds,
+            "per_seed": {a: v["per_seed"] for a, v in final.items()},
+            "wall_s": "committed" if wall is None else round(wall, 1),
+        }
+        print(f"{claim:14} {path:30} {sum(holds)}/{len(holds)}", file=sys.stderr)
+        path_json.write_text(json.dumps(record, indent=1) + "\n")
+
+    todo = []
+    for claim, path in ((c, p) for c in args.claims for p in args.paths):
+        final = None if args.rerun else committed(claim, path)
+        if final is None:
+            todo.append((claim, path))
+        else:
+            measure(claim, path, final, None)
     with ThreadPoolExecutor(args.jobs) as pool:  # each job is its own process
-        for (claim, path), (final, wall) in zip(
-            todo, pool.map(lambda cp: train(*cp), todo), strict=True
-        ):
-            holds = CLAIMS[claim][1](final)
-            runs.setdefault(claim, {})[path] = {
-                "holds_per_seed": holds,
-                "per_seed": {a: v["per_seed"] for a, v in final.items()},
-                "wall_s": round(wall, 1),
-            }
-            print(f"{claim:14} {path:30} {sum(holds)}/{len(holds)}", file=sys.stderr)
-            path_json.write_text(json.dumps(record, indent=1) + "\n")
+        jobs = {pool.submit(train, *cp): cp for cp in todo}
+        for done in as_completed(jobs):  # recorded as each ends: a stopped sweep keeps them
+            measure(*jobs[done], *done.result())
     path_json.write_text(json.dumps(record, indent=1) + "\n")
     lines = ["| claim | " + " | ".join(PATHS) + " | all paths |", "|---" * (len(PATHS) + 2) + "|"]
     for claim, (_, _, text) in CLAIMS.items():
