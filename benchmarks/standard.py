@@ -32,7 +32,8 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from relnet_marl.report import _read_metrics
+from relnet_marl.run.directory import RunDir
+from relnet_marl.run.metrics import read_metrics
 from relnet_marl.run.session import load_trainer
 from relnet_marl.stats import mean_ci95
 from third_party import Bench, Method, _pm, compare, random_returns, train, train_config
@@ -71,9 +72,10 @@ ALGOS: dict[str, dict[str, Any]] = {
 def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
     """EPyMARL's maximum and average returns from the seeds' greedy test curves."""
     tests, curves_ST = None, []
-    for path in sorted(run_dir.glob("metrics_seed*.csv")):
-        _, _, tests, test_TA, _ = _read_metrics(path, agents)
-        curves_ST.append(test_TA.sum(1))
+    for path in RunDir(run_dir).metrics_paths():
+        metrics = read_metrics(path, agents)
+        tests = metrics.test_episodes_T
+        curves_ST.append(metrics.test_TA.sum(1))
     curve_ST = np.array(curves_ST)
     best = int(curve_ST.mean(0).argmax())
     at_best, at_best_ci = mean_ci95(curve_ST[:, best].tolist())
