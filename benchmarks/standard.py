@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
+from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.metrics import read_metrics
 from relnet_marl.run.session import load_trainer
@@ -94,12 +95,7 @@ def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
 
 
 def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = pyplot().subplots(figsize=(6, 3.6))
     for run in runs:
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
@@ -109,8 +105,7 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
     ax.set(xlabel="training episode", ylabel="greedy team return", title=task)
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def markdown(results: dict[str, Any]) -> str:

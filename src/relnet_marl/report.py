@@ -21,6 +21,7 @@ import numpy as np
 from relnet_envs.solver import JointModel, enumerate_states, solve
 from relnet_marl.envs import make_core, resolve_config
 from relnet_marl.experiments import COMPARISONS, EXPERIMENTS, Comparison, Experiment
+from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.run.directory import RunDir, write_atomic
 from relnet_marl.run.metrics import read_metrics
@@ -252,29 +253,11 @@ def curves(run_dir: Path, result: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def _pyplot():
-    import matplotlib  # plotting is only needed for reports
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> None:
-    """Write the figure as ``path`` whole (via a temporary file), and close it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp)
-    _pyplot().close(fig)
-    tmp.replace(path)
-
-
 def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
     """The paper's figure style: per agent, the training reward over episodes as a band over
     seeds (mean ± 95% CI of a 50-episode moving average) and the greedy test reward's mean
     over seeds as a line."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
@@ -303,7 +286,7 @@ def figure(data: dict[str, Any], result: dict[str, Any], path: Path) -> None:
     ax.legend(handles=handles, loc="lower right", ncols=2, fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def method(result: dict[str, Any]) -> str:
@@ -341,7 +324,7 @@ def comparison_figure(
 ) -> None:
     """One line per experiment of ``comparison``: the share of its seeds at the solver's
     optimum at each greedy test over training (``comparison_series``)."""
-    plt = _pyplot()
+    plt = pyplot()
 
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
     for k, (exp_id, (episodes, share)) in enumerate(series.items()):
@@ -368,7 +351,7 @@ def comparison_figure(
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def build_report(

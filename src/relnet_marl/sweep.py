@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from relnet_envs.solver import JointModel, solve
+from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.run.directory import json_bytes, write_atomic
 
 MAX_AXES = 2
@@ -157,9 +158,7 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
 
 def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
     """The regions over the swept weights: bands along one axis, a map over two."""
-    from relnet_marl.report import _pyplot, _save
-
-    plt = _pyplot()
+    plt = pyplot()
     regions = result["regions"]
     ids = np.array([row["region"] for row in result["points"]])
     cmap = plt.get_cmap("tab10" if len(regions) <= 10 else "tab20")
@@ -197,7 +196,7 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
     labels = [_label(r) for r in regions]
     fig.legend(handles, labels, loc="upper center", fontsize=7, ncol=1, frameon=False)
     fig.subplots_adjust(top=1 - 0.045 * min(len(regions), 8) - 0.03)
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def write(out_dir: Path, result: Mapping[str, Any], axes: Sequence[Axis]) -> None:
