@@ -119,3 +119,20 @@ def test_nothing_branches_on_what_kind_a_network_is() -> None:
             if isinstance(node, ast.Compare) and isinstance(node.left, ast.Attribute):
                 assert node.left.attr != "kind", (module, node.lineno)
     assert readers == [("relnet_marl.learner", "scheme_for")]
+
+
+LONG_CLASSES = {"RunDir", "Trainer", "ResourceGridCore"}
+"""The classes docs/architecture.md ("Size") names as over 150 lines, and why."""
+
+
+def test_functions_and_classes_stay_the_size_the_docs_state() -> None:
+    long = []
+    for path in MODULES.values():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                continue
+            lines = node.end_lineno - node.lineno + 1
+            limit = 150 if isinstance(node, ast.ClassDef) else 60
+            if lines > limit and node.name not in LONG_CLASSES:
+                long.append(f"{path.relative_to(SRC)}: {node.name} ({lines} lines)")
+    assert not long, long

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -35,6 +35,10 @@ class Solution:
     descending lexicographic order of the return vectors (agents in ``core.agents`` order)."""
     n_states: int
     """Reachable (time-free) states enumerated."""
+    discounted: list[tuple[tuple[float, ...], tuple[float, ...]]] = field(default_factory=list)
+    """Every distinct pair (undiscounted, discounted per-agent returns) an optimal joint
+    policy ends with, agents in ``core.agents`` order. For a fixed policy the team value is
+    linear in its discounted returns, ``sum_j c_j D_j``: what ``relnet design`` solves over."""
 
 
 @dataclass(frozen=True)
@@ -163,27 +167,31 @@ def solve(
         q_T += team_T
         values[t] = np.maximum.reduceat(q_T, seg_S)
 
-    # Follow every optimal transition forward, keeping distinct return vectors.
+    # Follow every optimal transition forward, keeping distinct return vectors (each
+    # with its discounted counterpart: ties in team value may time rewards differently).
     tol = 1e-9 * max(1.0, float(np.abs(values).max()))
-    layer = {(model.start, (0.0,) * n)}
-    outcomes: set[tuple[float, ...]] = set()
+    layer = {(model.start, (0.0,) * n, (0.0,) * n)}
+    ends: set[tuple[tuple[float, ...], tuple[float, ...]]] = set()
     for t in range(horizon):
         nxt_layer = set()
-        for s, ret in layer:
+        for s, ret, dret in layer:
             lo, hi = model.seg_start_S[s], model.seg_start_S[s + 1]
             q = team_T[lo:hi] + discount_T[lo:hi] * values[t + 1][next_T[lo:hi]]
             for k in lo + np.nonzero(q >= values[t][s] - tol)[0]:
-                new_ret = tuple(
-                    round(x + float(r), _DECIMALS)
-                    for x, r in zip(ret, model.reward_TA[k], strict=False)
+                r_A = model.reward_TA[k].tolist()
+                new_ret = tuple(round(x + r, _DECIMALS) for x, r in zip(ret, r_A, strict=True))
+                new_dret = tuple(
+                    round(x + gamma**t * r, _DECIMALS + 3) for x, r in zip(dret, r_A, strict=True)
                 )
                 if model.live_T[k] and t + 1 < horizon:
-                    nxt_layer.add((int(next_T[k]), new_ret))
+                    nxt_layer.add((int(next_T[k]), new_ret, new_dret))
                 else:
-                    outcomes.add(new_ret)
+                    ends.add((new_ret, new_dret))
         layer = nxt_layer
+    outcomes = sorted({ret for ret, _ in ends}, reverse=True)
     return Solution(
         team_value=float(values[0][model.start]),
-        outcomes=[dict(zip(core.agents, o, strict=False)) for o in sorted(outcomes, reverse=True)],
+        outcomes=[dict(zip(core.agents, o, strict=True)) for o in outcomes],
         n_states=model.n_states,
+        discounted=sorted(ends, reverse=True),
     )

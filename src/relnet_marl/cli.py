@@ -180,6 +180,21 @@ EXAMPLES = {
             " --weight blue=1:3:11 --out runs/sweep_g",
         ),
     ],
+    "design": [
+        (
+            "Switch-3: weights that make green, blue, red cross in that order, as a graph file",
+            "relnet design --env switch --n-agents 3 --order green,blue,red --out g2.json",
+        ),
+        (
+            "the same want on switch3-g's world and budget, trained with 10 seeds to check it",
+            "relnet design --experiment switch3-g --order green,blue,red --verify --seeds 10"
+            " --out runs/design_g",
+        ),
+        (
+            "ResourceGrid rc_bc: red gets 5 and blue 8",
+            "relnet design --env resource_grid --scenario rc_bc --want red=5,blue=8",
+        ),
+    ],
     "reproduce": [
         ("the experiments of the paper's Tables I and II", "relnet reproduce --list"),
         (
@@ -360,6 +375,40 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--out", help="write sweep.json, sweep.csv and sweep.png here")
 
 
+def _add_design(sub: argparse._SubParsersAction) -> None:
+    """``relnet design``."""
+    design = _command(
+        sub, "design", "the reward weights that make a wanted outcome the team's optimum"
+    )
+    _add_core_env(design)
+    design.add_argument(
+        "--experiment", metavar="ID", help="a paper experiment's world, gamma and budget"
+    )
+    design.add_argument(
+        "--want",
+        action="append",
+        default=[],
+        metavar="AGENT=VALUE",
+        help="a condition on an agent's return: =, >=, <=, > or <; comma lists and repeats",
+    )
+    design.add_argument(
+        "--order", metavar="A,B,...", help="these agents' returns descending (Switch: arrival)"
+    )
+    design.add_argument("--gamma", type=float, help="default: the world's trained gamma")
+    design.add_argument(
+        "--out",
+        help="write the graph here (FILE.json), or with --verify a directory (designed.json,"
+        " design.json, the training run)",
+    )
+    design.add_argument(
+        "--verify", action="store_true", help="train --experiment's preset with the graph"
+    )
+    design.add_argument("--seeds", type=int, default=10, help="seeds to verify with (10)")
+    design.add_argument(
+        "--episodes", type=int, help="verify with this budget (default: the experiment's)"
+    )
+
+
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     """``relnet reproduce`` and ``relnet report``."""
     rep = _command(sub, "reproduce", "run the paper's experiments, then write the report")
@@ -400,7 +449,15 @@ def _build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    for add in (_add_train, _add_eval, _add_graphs, _add_solve, _add_sweep, _add_reproduce):
+    for add in (
+        _add_train,
+        _add_eval,
+        _add_graphs,
+        _add_solve,
+        _add_sweep,
+        _add_design,
+        _add_reproduce,
+    ):
         add(sub)
     return parser
 
@@ -637,6 +694,53 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
         print(f"wrote {args.out}/sweep.json, sweep.csv, sweep.png", file=sys.stderr)
 
 
+def _cmd_design(args: argparse.Namespace) -> int:
+    from relnet_envs.solver import enumerate_states
+    from relnet_marl import design
+    from relnet_marl.envs import make_core, resolve_config
+    from relnet_marl.experiments import EXPERIMENTS
+
+    if args.verify and not args.experiment:
+        raise UsageError("--verify trains an experiment's preset: give --experiment ID")
+    if args.verify and not args.out:
+        raise UsageError("--verify needs --out DIR for the training run")
+    if args.experiment:
+        if args.experiment not in EXPERIMENTS:
+            raise UsageError(f"no experiment {args.experiment!r} (relnet reproduce --list)")
+        config = EXPERIMENTS[args.experiment].config(seeds=tuple(range(args.seeds)))
+        config.run.episodes = args.episodes or config.run.episodes
+    else:
+        config = TrainConfig()
+        config.env = _env_config(args)
+    resolved = resolve_config(config)
+    gamma = resolved.learner.gamma if args.gamma is None else args.gamma
+    core = make_core(config.env)
+    want = design.parse_want(args.want, args.order, core.agents)
+    result = design.design(enumerate_states(core), want, gamma)
+    print("\n".join(design.summary_lines(result)))
+    if args.out and not args.verify:
+        design.write_graph(Path(args.out), result)
+        print(f"wrote {args.out} (use it with --graph {args.out})", file=sys.stderr)
+    if not args.verify:
+        return 0
+    out = Path(args.out)
+    config.reward.graph = str(design.write_graph(out / "designed.json", result))
+    summary = _train_verify(config, out / "run")
+    share = design.verified(result, want, summary)
+    design.write_result(out / "design.json", result, share)
+    print(f"verified: {share['holds']} of {share['seeds']} seeds end at the wanted outcome")
+    return 0
+
+
+def _train_verify(config: TrainConfig, run_dir: Path) -> dict:
+    """Train ``config`` into ``run_dir`` (resumed if there), split over the planned workers."""
+    from relnet_marl.workers import planned_workers, train_split
+
+    workers = planned_workers(config, run_dir, resume=True)
+    log = functools.partial(print, file=sys.stderr)
+    return train_split(config, run_dir, True, log, workers=workers, progress=True)
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from relnet_marl.experiments import EXPERIMENTS
     from relnet_marl.reproduce import reproduce
@@ -692,6 +796,7 @@ COMMANDS = {
     "graphs": _cmd_graphs,
     "solve": _cmd_solve,
     "sweep": _cmd_sweep,
+    "design": _cmd_design,
     "reproduce": _cmd_reproduce,
     "report": _cmd_report,
 }

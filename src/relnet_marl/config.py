@@ -231,8 +231,10 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """The defaults, overridden by a nested mapping such as a config file's."""
-        config = cls()
+        """The defaults, overridden by a nested mapping such as a config file's (a config
+        read back is unresolved, whatever it holds: resolving it again is what fills a
+        field added since it was written)."""
+        config = TrainConfig()
         config.update(data)
         return config
 
@@ -265,6 +267,15 @@ class TrainConfig:
             raise ConfigError(f"unknown config key {key!r} (see `relnet train --help`)")
         kind = typing.get_type_hints(type(target))[name]
         setattr(target, name, _coerce(kind, value, key))
+
+
+class ResolvedConfig(TrainConfig):
+    """A ``TrainConfig`` with every setting left unset filled in, as a run trains it and
+    ``config.json`` saves it. Only ``relnet_marl.envs.resolve_config`` makes one, and
+    resolving one again returns a copy as it is, so a run's settings are decided once, at
+    the boundary, and code that needs them decided says so by this type. It never equals
+    an unresolved config, even one with the same fields (compare resolved with resolved).
+    """
 
 
 _LEGACY_ENV_KEYS = ("n_agents", "scenario", "full_observable", "clock")

@@ -33,7 +33,7 @@ from relnet_envs.gymma import GymmaParallelEnv, is_gymma_id
 from relnet_envs.resource_grid.env import ResourceGridEnv
 from relnet_envs.switch.env import SwitchEnv
 from relnet_marl.adapter import ParallelVecEnv
-from relnet_marl.config import UNSET_FALLBACKS, first_line
+from relnet_marl.config import UNSET_FALLBACKS, ResolvedConfig, first_line
 from relnet_marl.networks import NETWORKS
 from relnet_marl.registry import Registry
 from relnet_marl.vec_env import CoreVecEnv, EnvError, VecEnv
@@ -294,13 +294,16 @@ def make_vec_env(config: EnvConfig, n_copies: int) -> VecEnv:
     )
 
 
-def resolve_config(config: TrainConfig) -> TrainConfig:
+def resolve_config(config: TrainConfig) -> ResolvedConfig:
     """A copy with every setting left unset filled in: from the env's registry entry (its
     keyword arguments, budget, measured settings), the network's defaults, then the
     trainer's fallbacks. ``run.workers`` is cleared instead: how many processes train a run
     does not change what it computes (``relnet_marl.workers.planned_workers`` decides it).
-    ``Trainer`` trains (and ``config.json`` saves) the resolved config."""
-    resolved = copy.deepcopy(config)
+    ``Trainer`` trains (and ``config.json`` saves) the resolved config; a config resolved
+    already is copied as it is."""
+    if isinstance(config, ResolvedConfig):
+        return copy.deepcopy(config)
+    resolved = ResolvedConfig(**copy.deepcopy(vars(config)))
     resolved.run.workers = None
     entry = lookup(config.env.name)
     resolved.env.kwargs = env_kwargs(config.env)

@@ -147,9 +147,6 @@ def clip_per_seed(
 class TransitionScheme:
     """How a feed-forward network learns: single transitions, each step on its own."""
 
-    fast_path = True
-    """The network's hand-written backward applies (``PopulationNetwork.fast_backward``)."""
-
     def replay(self, buffers: EpisodeBuffers, n_seeds: int, capacity: int) -> Replay:
         fields = {k: (tuple(v.shape[2:]), v.dtype) for k, v in buffers.transitions().items()}
         return Replay(n_seeds, capacity, fields)
@@ -162,12 +159,27 @@ class TransitionScheme:
         """``loss_S`` over B transitions."""
         return learner.mixed_loss(chosen_q(learner.net, batch["obs"], batch["action"]), batch)
 
+    def fast_gradients(
+        self, learner: Learner, batch: Batch
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """The MLP's gradients with autograd only from the chosen Q-values on (the mixer and
+        the loss), then the hand-written backward through the agent networks."""
+        action_SAB1 = batch["action"].transpose(1, 2).unsqueeze(3)
+        q_SABK, inputs = learner.net.forward_with_inputs(batch["obs"].transpose(1, 2))
+        q_SBA = q_SABK.gather(3, action_SAB1).squeeze(3).transpose(1, 2).requires_grad_()
+        with torch.enable_grad():
+            loss_S = learner.mixed_loss(q_SBA, batch)
+            dq_SBA, *mixer_grads = torch.autograd.grad(loss_S.sum(), [q_SBA, *learner.mixer_params])
+        dq_SABK = torch.zeros_like(q_SABK).scatter_(
+            3, action_SAB1, dq_SBA.transpose(1, 2)[..., None]
+        )
+        learner.net.backward(inputs, dq_SABK, learner.net.flat_P.grad)
+        return loss_S.detach(), list(mixer_grads)
+
 
 class EpisodeScheme:
     """How a recurrent network learns: whole episodes (as many as ``capacity``
     transitions fill), unrolled from each episode's start."""
-
-    fast_path = False
 
     def replay(self, buffers: EpisodeBuffers, n_seeds: int, capacity: int) -> EpisodeReplay:
         episode = buffers.episode()
@@ -236,6 +248,29 @@ def scheme_for(net: PopulationNetwork) -> TransitionScheme | EpisodeScheme:
         ) from None
 
 
+class FrozenAgents:
+    """The agents whose networks no longer learn (the paper's frozen RA-VDN).
+
+    Adam keeps moving a parameter whose gradient is zero (its momentum), so frozen slices
+    are instead restored after every step from a snapshot taken when they were frozen.
+    """
+
+    def __init__(self) -> None:
+        self.agents: list[int] = []
+        self.mask_P: torch.Tensor | None = None
+        """The frozen agents' entries of the flat parameters (None: no agent frozen)."""
+        self._snapshot_P: torch.Tensor | None = None
+
+    def add(self, net: PopulationNetwork, agents: Sequence[int]) -> None:
+        self.agents = sorted({*self.agents, *agents})
+        self.mask_P, self._snapshot_P = net.agent_mask(self.agents), net.flat_P.clone()
+
+    def restore(self, net: PopulationNetwork) -> None:
+        """Put the frozen slices back after a step moved them."""
+        if self.mask_P is not None:
+            torch.where(self.mask_P, self._snapshot_P, net.flat_P, out=net.flat_P)
+
+
 class Learner:
     """Online and target networks (agents and mixer) and their optimiser.
 
@@ -266,8 +301,7 @@ class Learner:
             lr=config.lr,
             fused=True,
         )
-        self.frozen_agents: list[int] = []
-        self._frozen: tuple[torch.Tensor, torch.Tensor] | None = None
+        self.frozen = FrozenAgents()
         self.reward_scale = RewardScale(net.n_seeds) if config.reward_scale else None
         self.scheme = scheme_for(net)
 
@@ -310,8 +344,8 @@ class Learner:
         """``loss_S`` with the agent networks' gradient written into ``flat_P.grad``, and
         the mixer's gradients: by the network's hand-written backward where it has one
         (the MLP's fast path), otherwise by autograd through ``flat_P``."""
-        if self.net.fast_backward and self.scheme.fast_path:
-            return self._fast_gradients(batch)
+        if self.net.fast_backward and isinstance(self.scheme, TransitionScheme):
+            return self.scheme.fast_gradients(self, batch)
         flat_P = self.net.flat_P
         with torch.enable_grad():
             flat_P.requires_grad_(True)
@@ -329,21 +363,6 @@ class Learner:
         ]
         return loss_S.detach(), mixer_grads
 
-    def _fast_gradients(self, batch: Batch) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """The MLP's gradients with autograd only from the chosen Q-values on (the mixer and
-        the loss), then the hand-written backward through the agent networks."""
-        action_SAB1 = batch["action"].transpose(1, 2).unsqueeze(3)
-        q_SABK, inputs = self.net.forward_with_inputs(batch["obs"].transpose(1, 2))
-        q_SBA = q_SABK.gather(3, action_SAB1).squeeze(3).transpose(1, 2).requires_grad_()
-        with torch.enable_grad():
-            loss_S = self.mixed_loss(q_SBA, batch)
-            dq_SBA, *mixer_grads = torch.autograd.grad(loss_S.sum(), [q_SBA, *self.mixer_params])
-        dq_SABK = torch.zeros_like(q_SABK).scatter_(
-            3, action_SAB1, dq_SBA.transpose(1, 2)[..., None]
-        )
-        self.net.backward(inputs, dq_SABK, self.net.flat_P.grad)
-        return loss_S.detach(), list(mixer_grads)
-
     def update(self, batch: Batch) -> torch.Tensor:
         """One gradient step for every seed; returns the detached ``loss_S``.
 
@@ -352,14 +371,11 @@ class Learner:
         """
         loss_S, mixer_grads = self._gradients(batch)
         if self.config.grad_clip is not None:
-            frozen_P = None if self._frozen is None else self._frozen[0]
-            clip_per_seed(self.net, mixer_grads, self.config.grad_clip, frozen_P)
+            clip_per_seed(self.net, mixer_grads, self.config.grad_clip, self.frozen.mask_P)
         for p, g in zip(self.mixer_params, mixer_grads, strict=True):
             p.grad = g
         fused_adam_step(self.optimizer)
-        if self._frozen is not None:
-            mask_P, snapshot_P = self._frozen
-            torch.where(mask_P, snapshot_P, self.net.flat_P, out=self.net.flat_P)
+        self.frozen.restore(self.net)
         if self.config.target_tau is not None:
             self.soft_update(self.config.target_tau)
         return loss_S
@@ -376,13 +392,8 @@ class Learner:
         self.target_mixer.load_state_dict(self.mixer.state_dict())
 
     def freeze(self, agents: Sequence[int]) -> None:
-        """Stop updating these agents' networks from now on (the paper's frozen RA-VDN).
-
-        Adam keeps moving a parameter whose gradient is zero (its momentum), so frozen
-        slices are instead restored after every step from a snapshot taken now.
-        """
-        self.frozen_agents = sorted({*self.frozen_agents, *agents})
-        self._frozen = (self.net.agent_mask(self.frozen_agents), self.net.flat_P.clone())
+        """Stop updating these agents' networks from now on (``FrozenAgents``)."""
+        self.frozen.add(self.net, agents)
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -391,7 +402,7 @@ class Learner:
             "target_net": self.target_net.state_dict(),
             "target_mixer": self.target_mixer.state_dict(),
             "optimizer": self.optimizer.state_dict(),
-            "frozen_agents": self.frozen_agents,
+            "frozen_agents": self.frozen.agents,
             "reward_stats": None if self.reward_scale is None else self.reward_scale.stats_2S,
         }
 
@@ -405,7 +416,6 @@ class Learner:
         self.optimizer.load_state_dict(copy.deepcopy(state["optimizer"]))
         if self.reward_scale is not None:
             self.reward_scale.stats_2S = state["reward_stats"].clone()
-        self.frozen_agents = []
-        self._frozen = None
+        self.frozen = FrozenAgents()
         if state["frozen_agents"]:
             self.freeze(state["frozen_agents"])

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ResolvedConfig
 
 
 def parse_freeze(
@@ -49,7 +49,7 @@ class Schedule:
     checkpoint_every: int
 
     @classmethod
-    def of(cls, config: TrainConfig, agents: Sequence[str]) -> Schedule:
+    def of(cls, config: ResolvedConfig, agents: Sequence[str]) -> Schedule:
         run, exp, learner = config.run, config.exploration, config.learner
         assert run.episodes is not None, "unresolved config"
         assert exp.anneal_fraction is not None, "unresolved config"

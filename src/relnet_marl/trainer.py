@@ -24,7 +24,14 @@ from tqdm import tqdm
 
 from relnet_marl import numerics
 from relnet_marl.aggregators import AGGREGATORS
-from relnet_marl.config import ConfigError, TrainConfig, first_difference, first_line, validate
+from relnet_marl.config import (
+    ConfigError,
+    ResolvedConfig,
+    TrainConfig,
+    first_difference,
+    first_line,
+    validate,
+)
 from relnet_marl.envs import make_vec_env, resolve_config
 from relnet_marl.graphs import RelationalGraph, graph_for
 from relnet_marl.learner import Learner
@@ -65,7 +72,7 @@ class EpisodeLog(Protocol):
     def finish(self, summary: dict[str, Any]) -> None: ...
 
 
-def check_checkpoint(state: object, config: TrainConfig, source: str) -> None:
+def check_checkpoint(state: object, config: ResolvedConfig, source: str) -> None:
     """Refuse a checkpoint of another format, or of another run than ``config``'s."""
     fmt = state.get("format") if isinstance(state, dict) else None
     if fmt != CHECKPOINT_FORMAT:
@@ -87,12 +94,12 @@ class Trainer:
     """A population of independent runs (one per seed) of a CTDE value-factorisation learner."""
 
     def __init__(self, config: TrainConfig, graph: RelationalGraph | None = None) -> None:
-        config = resolve_config(config)
+        config = resolve_config(config)  # a copy, when the caller resolved it already
         validate(config)
         numerics.ensure(config.run.numerics)  # before this trainer's first torch operation
         torch.use_deterministic_algorithms(True)
         torch.set_num_threads(config.run.threads)
-        self.config = config
+        self.config: ResolvedConfig = config
         self.seeds = list(config.run.seeds)
         S = len(self.seeds)
         self.env = make_vec_env(config.env, S)
@@ -128,7 +135,7 @@ class Trainer:
         return explore_SX.reshape(S, T, A, K + 1), picks_GSN
 
     def _greedy_agents(self) -> list[int]:
-        return self.learner.frozen_agents if self.config.exploration.frozen_greedy else []
+        return self.learner.frozen.agents if self.config.exploration.frozen_greedy else []
 
     def test_episode(self, episodes: int | None = None, rngs: Sequence | None = None) -> np.ndarray:
         """Greedy returns ``(S, A)`` of every seed's current policy, averaged over

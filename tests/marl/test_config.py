@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ResolvedConfig, TrainConfig
 from relnet_marl.envs import resolve_config
 from relnet_marl.run.session import new_run
 from relnet_marl.trainer import Trainer
@@ -131,3 +131,20 @@ def test_a_falsy_value_is_not_replaced_by_a_measured_default(key: str) -> None:
     config = TrainConfig()
     config.set(key, EXPLICIT[key])
     assert _get(resolve_config(config), key) == EXPLICIT[key]
+
+
+def test_a_resolved_config_is_resolved_once_and_copied_after() -> None:
+    config = _explicit()
+    resolved = resolve_config(config)
+    assert isinstance(resolved, ResolvedConfig)
+    assert not isinstance(config, ResolvedConfig)
+    again = resolve_config(resolved)
+    assert again == resolved
+    assert again is not resolved
+    again.learner.lr = 0.5  # the copy is the caller's own
+    assert resolved.learner.lr != 0.5
+    # a config read back is unresolved, and never equal to its resolved self
+    read_back = ResolvedConfig.from_dict(resolved.to_dict())
+    assert type(read_back) is TrainConfig
+    assert read_back != resolved
+    assert resolve_config(read_back) == resolved

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 
 import numpy as np
@@ -129,7 +130,7 @@ def test_run_directory_and_eval(tmp_path) -> None:
             12.7062 * np.std(values, ddof=1) / np.sqrt(2), abs=1e-3
         )
     config = TrainConfig.from_dict(json.loads((tmp_path / "config.json").read_text()))
-    assert config == trainer.config
+    assert dataclasses.asdict(config) == dataclasses.asdict(trainer.config)
     rows = list(csv.DictReader((tmp_path / "metrics_seed1.csv").open()))
     assert [int(r["episode"]) for r in rows] == list(range(1, 13))
     tested = [int(r["episode"]) for r in rows if r["test_red"] != ""]
@@ -175,7 +176,7 @@ def test_freeze_schedule_stops_one_agents_updates(agent: int, at: int) -> None:
         trainer.train_episode()
     frozen = _params(trainer)
     trainer.train()
-    assert trainer.learner.frozen_agents == [agent]
+    assert trainer.learner.frozen.agents == [agent]
     for old, new in zip(frozen, _params(trainer), strict=True):
         assert torch.equal(old[:, agent], new[:, agent])
         assert not torch.equal(old[:, 1 - agent], new[:, 1 - agent])
@@ -208,7 +209,7 @@ def test_a_frozen_agent_explores_unless_frozen_greedy(frozen_greedy: bool) -> No
     which takes its greedy action at every step; the others still explore."""
     trainer = Trainer(_config(run__freeze="blue@1", exploration__frozen_greedy=frozen_greedy))
     trainer.train_episode()
-    assert trainer.learner.frozen_agents == [1]
+    assert trainer.learner.frozen.agents == [1]
     noise_STAK, _ = trainer._draw()
     _, length_S = trainer.collector.rollout([0], 1.0, noise_STAK, trainer._greedy_agents())
     buf = trainer.collector.buffers

@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 
-from relnet_marl.config import ConfigError, TrainConfig, first_difference
+from relnet_marl.config import ConfigError, ResolvedConfig, TrainConfig, first_difference
 from relnet_marl.envs import resolve_config
 from relnet_marl.graphs import RelationalGraph, graph_for
 
@@ -175,7 +175,7 @@ class RunDir:
 
     # -- writes ------------------------------------------------------------------------
 
-    def start(self, config: TrainConfig, graph: RelationalGraph | None = None) -> None:
+    def start(self, config: ResolvedConfig, graph: RelationalGraph | None = None) -> None:
         """Create the directory with its config (and graph): the run's first files."""
         self.path.mkdir(parents=True, exist_ok=True)
         write_atomic(self.path / self.CONFIG, json_bytes(config.to_dict()))

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ResolvedConfig, TrainConfig
+from relnet_marl.envs import resolve_config
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.logger import RunLogger
 from relnet_marl.trainer import Trainer
@@ -85,12 +86,12 @@ def load_trainer(run_dir: str | Path) -> Trainer:
     return _load(RunDir(run_dir))[0]
 
 
-def _resume(config: TrainConfig, run_dir: RunDir) -> OpenRun:
+def _resume(config: ResolvedConfig, run_dir: RunDir) -> OpenRun:
     if not run_dir.has_checkpoint():
         run_dir.clear()
         return OpenRun(Trainer(config), run_dir)
+    run_dir.check_same_run(config)  # before the trainer is built: another run's is not
     trainer, resume_at = _load(run_dir)
-    run_dir.check_same_run(config)
     if resume_at is None:
         raise ValueError(f"{str(run_dir)!r}: its checkpoint does not record the metrics' length")
     return OpenRun(trainer, run_dir, resume_at)
@@ -100,6 +101,7 @@ def open_or_resume(
     config: TrainConfig, directory: str | Path, if_exists: IfExists = "resume"
 ) -> OpenRun:
     """The run of ``config`` in ``directory``, ready to train (``OpenRun.train``)."""
+    config = resolve_config(config)  # once, here: every check below reads these settings
     if if_exists == "refuse":
         return new_run(Trainer(config), directory)
     run_dir = RunDir(directory)

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from relnet_marl import numerics
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ResolvedConfig
 from relnet_marl.graphs import RelationalGraph
 from relnet_marl.stats import mean_ci95
 
@@ -33,7 +33,7 @@ def _failed(failed: Mapping[int | str, str]) -> dict[str, str]:
 
 
 def summarise(
-    config: TrainConfig,
+    config: ResolvedConfig,
     graph: RelationalGraph,
     episodes: int,
     test_SA: np.ndarray,

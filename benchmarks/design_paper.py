@@ -1,0 +1,121 @@
+"""``relnet design`` on every paper experiment: designed weights beside the paper's graph.
+
+For each experiment, the wanted outcome is the solver's optimum under the experiment's own
+graph (every agent's exact return; the outcome the reproduction judges seeds against).
+``relnet_marl.design`` then finds the weights with the largest margin for it, and both
+weightings are assessed against the same policies the solver reported: the distance to
+the nearest weights where another outcome becomes optimal (in the plane ``sum c = A``,
+the paper's graph scaled onto it), the radius design maximises (that distance, or to a
+zero weight if nearer) and the team-value margin over the best other policy.
+A graph at the edge of its region is one a learner's small errors can push across.
+
+    python benchmarks/design_paper.py                 # writes results/design/
+    python benchmarks/design_paper.py --ids switch3-g
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from relnet_envs.solver import enumerate_states, solve
+from relnet_marl import design
+from relnet_marl.envs import make_core, resolve_config
+from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.graphs import graph_for
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def assess(exp_id: str, models: dict) -> dict:
+    """The design for one experiment's wanted outcome, and its paper graph's margins."""
+    config = resolve_config(EXPERIMENTS[exp_id].config(seeds=(0,)))
+    world = json.dumps([config.env.name, config.env.kwargs], sort_keys=True)
+    if world not in models:
+        models[world] = enumerate_states(make_core(config.env))
+    model, gamma = models[world], config.learner.gamma
+    agents = tuple(model.core.agents)
+    paper_A = graph_for(config.reward.graph, agents).for_agents(agents).weights()
+    outcomes = solve(model, paper_A.tolist(), gamma=gamma).outcomes
+    row = {"id": exp_id, "graph": config.reward.graph, "gamma": gamma, "agents": list(agents)}
+    if len(outcomes) != 1:
+        return row | {"skipped": f"{len(outcomes)} tied optima under the paper's graph"}
+    want = design.Want(tuple(design.Condition(a, "=", v) for a, v in outcomes[0].items()))
+    policies = design.Policies(agents, want)
+    start = time.perf_counter()
+    result = design.design(model, want, gamma, policies=policies, name=f"{exp_id}-designed")
+    seconds = time.perf_counter() - start
+    paper_c = paper_A * len(agents) / paper_A.sum()
+    policies.add(model, paper_c, gamma)
+    designed_c = np.array(list(result.weights.values()))
+    return row | {
+        "want": str(want),
+        "paper": {
+            "weights": dict(zip(agents, np.round(paper_c, 4).tolist(), strict=True)),
+            "radius": design._finite(policies.radius(paper_c)),
+            "boundary": design._finite(policies.boundary_distance(paper_c)),
+            "value_margin": design._finite(policies.value_margin(paper_c)),
+        },
+        "designed": {
+            "weights": result.weights,
+            "radius": design._finite(policies.radius(designed_c)),
+            "boundary": design._finite(policies.boundary_distance(designed_c)),
+            "value_margin": design._finite(policies.value_margin(designed_c)),
+            "graph": result.graph.to_dict(),
+        },
+        "solves": policies.solves,
+        "seconds": round(seconds, 1),
+    }
+
+
+def _fmt(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| experiment | wanted outcome | paper's weights (radius, boundary, value margin) |"
+        " designed weights (radius, boundary, value margin) |",
+        "|---|---|---|---|",
+    ]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"| {r['id']} | {r['skipped']} | | |")
+            continue
+        cells = []
+        for side in ("paper", "designed"):
+            w = " / ".join(f"{v:.3g}" for v in r[side]["weights"].values())
+            m = r[side]
+            cells.append(
+                f"{w} ({_fmt(m['radius'])}, {_fmt(m['boundary'])}, {_fmt(m['value_margin'])})"
+            )
+        lines.append(f"| {r['id']} | {r['want']} | {cells[0]} | {cells[1]} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ids", nargs="*", default=list(EXPERIMENTS), choices=list(EXPERIMENTS))
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "design")
+    args = parser.parse_args()
+    models: dict = {}
+    rows = []
+    for exp_id in args.ids:
+        rows.append(assess(exp_id, models))
+        print(markdown(rows[-1:]).splitlines()[-1], flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "designs.json").write_text(json.dumps(rows, indent=1) + "\n")
+    (args.out / "designs.md").write_text(markdown(rows))
+    for r in rows:
+        if "designed" in r:
+            graph = json.dumps(r["designed"]["graph"], indent=2) + "\n"
+            (args.out / f"{r['id']}.json").write_text(graph)
+    print(markdown(rows))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,424 @@
+"""``relnet design``: the reward weights that make a wanted outcome the team's optimum.
+
+A relational graph steers a team only through its reward weights ``c`` (the team reward
+is ``sum_j c_j r_j``). For a fixed joint policy the team value is linear in ``c``: it is
+``c . D``, with ``D`` the policy's discounted per-agent returns. So the weights under
+which a wanted policy beats a set of alternatives form a convex cone, and the point of
+that cone farthest from its boundaries (its Chebyshev centre, a linear programme) is
+the most robust choice: the weights a learner's small errors are least likely to push
+across a boundary.
+
+The alternatives are not known in advance. They come from the exact solver, by
+constraint generation: solve at a grid of weights to collect optimal policies, put the
+wanted ones against the others in the programme, then ask the solver at its centre and
+at points around it (at 0.9 of the radius) whether anything unwanted is optimal there.
+Anything found is added and the programme solved again, until the solver agrees
+everywhere it is asked. Weights live on the simplex ``c >= 0, sum c = A`` (VDN is all
+ones); distances are measured in that plane.
+
+A want is a list of conditions on the outcome the solver reports (each agent's
+undiscounted return): ``red=4.4``, ``blue>0``, ``green>=3.5``, and an order (the agents'
+returns strictly descending: on Switch, the order of arrival).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from relnet_envs.solver import JointModel, solve
+from relnet_marl.graphs import RelationalGraph
+from relnet_marl.run.directory import json_bytes, write_atomic
+
+TOL = 1e-6
+"""Returns within this of a wanted value count as equal (the solver rounds to 1e-6)."""
+
+_OPS: dict[str, Callable[[float, float], bool]] = {
+    ">=": lambda a, b: a >= b - TOL,
+    "<=": lambda a, b: a <= b + TOL,
+    "=": lambda a, b: abs(a - b) <= TOL,
+    ">": lambda a, b: a > b + TOL,
+    "<": lambda a, b: a < b - TOL,
+}
+_CONDITION = re.compile(r"^\s*([A-Za-z_][\w-]*)\s*(>=|<=|=|>|<)\s*(-?[0-9.eE+-]+)\s*$")
+
+
+GRID_STEPS = {2: 40, 3: 16, 4: 6}
+"""Grid steps per simplex edge where the search starts, by number of agents."""
+FINEST = {2: 640, 3: 64, 4: 24}
+"""The finest grid searched for a first wanted policy before ``design`` gives up."""
+
+
+class DesignError(ValueError):
+    """A want that cannot be read, or that no weights make the optimum; one line for the user."""
+
+
+@dataclass(frozen=True)
+class Condition:
+    agent: str
+    op: str
+    value: float
+
+    def holds(self, outcome: Mapping[str, float]) -> bool:
+        return _OPS[self.op](outcome[self.agent], self.value)
+
+    def violation(self, outcome: Mapping[str, float]) -> float:
+        """How far the outcome is from meeting this condition (0: it meets it)."""
+        gap = outcome[self.agent] - self.value
+        return 0.0 if self.holds(outcome) else abs(gap)
+
+    def __str__(self) -> str:
+        return f"{self.agent}{self.op}{self.value:g}"
+
+
+@dataclass(frozen=True)
+class Want:
+    """Conditions on the solver's outcome: returns, and an order of the agents' returns."""
+
+    conditions: tuple[Condition, ...] = ()
+    order: tuple[str, ...] = ()
+    """These agents' returns strictly descending, first to last (Switch: arrival order)."""
+
+    def holds(self, outcome: Mapping[str, float]) -> bool:
+        return self.violation(outcome) == 0.0
+
+    def violation(self, outcome: Mapping[str, float]) -> float:
+        """The summed shortfall over every condition and every adjacent pair of the order."""
+        total = sum(c.violation(outcome) for c in self.conditions)
+        for first, then in itertools.pairwise(self.order):
+            if not outcome[first] > outcome[then] + TOL:
+                total += outcome[then] - outcome[first] + 0.1
+        return total
+
+    def __str__(self) -> str:
+        parts = [str(c) for c in self.conditions]
+        if self.order:
+            parts.append("order " + " > ".join(self.order))
+        return ", ".join(parts)
+
+
+def parse_want(conditions: Sequence[str], order: str | None, agents: Sequence[str]) -> Want:
+    """``--want`` items (``AGENT OP VALUE``, OP one of = >= <= > <) and ``--order A,B,C``."""
+    parsed = []
+    for text in conditions:
+        for item in filter(None, (t.strip() for t in text.split(","))):
+            match = _CONDITION.match(item)
+            if match is None:
+                raise DesignError(f"--want {item!r}: expected AGENT=VALUE, AGENT>VALUE, ...")
+            agent, op, value = match.groups()
+            try:
+                number = float(value)
+            except ValueError:
+                raise DesignError(f"--want {item!r}: {value!r} is not a number") from None
+            parsed.append(Condition(agent, op, number))
+    ordered = tuple(a.strip() for a in order.split(",")) if order else ()
+    if order is not None and len(ordered) < 2:
+        raise DesignError(f"--order {order!r}: name at least two agents, first to last")
+    if len(set(ordered)) != len(ordered):
+        raise DesignError(f"--order {order!r} names an agent twice")
+    for agent in [c.agent for c in parsed] + list(ordered):
+        if agent not in agents:
+            raise DesignError(f"no agent {agent!r} in this world (agents: {', '.join(agents)})")
+    if not parsed and not ordered:
+        raise DesignError("say what is wanted: --want AGENT=VALUE ... and/or --order A,B,...")
+    return Want(tuple(parsed), ordered)
+
+
+@dataclass
+class Policies:
+    """Every optimal policy the solver has reported, by its discounted returns."""
+
+    agents: tuple[str, ...]
+    want: Want
+    found: dict[tuple[float, ...], tuple[tuple[float, ...], np.ndarray]] = field(
+        default_factory=dict
+    )
+    """Discounted returns -> (undiscounted outcome, weights where the solver found it)."""
+    solves: int = 0
+
+    def add(self, model: JointModel, c_A: np.ndarray, gamma: float) -> list[dict[str, float]]:
+        """Solve at ``c_A``; record its optimal policies; return its outcomes."""
+        solution = solve(model, c_A.tolist(), gamma=gamma)
+        self.solves += 1
+        for outcome, discounted in solution.discounted:
+            self.found.setdefault(discounted, (outcome, c_A))
+        return solution.outcomes
+
+    def outcome(self, discounted: tuple[float, ...]) -> dict[str, float]:
+        return dict(zip(self.agents, self.found[discounted][0], strict=True))
+
+    def split(self) -> tuple[np.ndarray, np.ndarray]:
+        """The discounted return vectors ``(K, A)`` of the wanted and of the other
+        policies, the dominated ones left out."""
+        wanted = [self.want.holds(self.outcome(d)) for d in self.found]
+        found_KA = np.array(list(self.found)).reshape(len(wanted), len(self.agents))
+        mask_K = np.array(wanted, dtype=bool)
+        return undominated(found_KA[mask_K]), undominated(found_KA[~mask_K])
+
+    def boundary_distance(self, c_A: np.ndarray) -> float:
+        """How far ``c_A`` is, in the plane ``sum c = A``, from the nearest weights where
+        an unwanted policy found so far becomes optimal (negative: one is, at ``c_A``)."""
+        good, bad = self.split()
+        best = -math.inf
+        for good_A in good:
+            n_KA = good_A - bad
+            plane_K = np.linalg.norm(n_KA - n_KA.mean(1, keepdims=True), axis=1)
+            value_K = n_KA @ c_A
+            if (value_K[plane_K < 1e-12] <= 1e-9).any():
+                continue
+            moving = plane_K >= 1e-12
+            best = max(best, float(np.min(value_K[moving] / plane_K[moving], initial=math.inf)))
+        return best
+
+    def radius(self, c_A: np.ndarray) -> float:
+        """The largest ball around ``c_A`` (in the plane) inside both the simplex and the
+        weights where a wanted policy stays optimal: what ``design`` maximises. A face
+        ``c_j = 0`` counts: there agent j's reward no longer counts, and ties abound."""
+        face = math.sqrt(1.0 - 1.0 / c_A.size)
+        return min(self.boundary_distance(c_A), float(c_A.min()) / face)
+
+    def value_margin(self, c_A: np.ndarray) -> float:
+        """The best wanted policy's team value at ``c_A`` minus the best unwanted one's."""
+        good, bad = self.split()
+        if not len(good) or not len(bad):
+            return math.nan
+        return float((good @ c_A).max() - (bad @ c_A).max())
+
+
+def simplex_grid(n_agents: int, steps: int) -> list[np.ndarray]:
+    """Weights ``c > 0`` with ``sum c = n_agents`` on a regular grid of ``steps`` per edge,
+    the faces left out (an agent whose reward counts for nothing ties everything it does)."""
+    points = []
+    for combo in itertools.product(range(1, steps), repeat=n_agents - 1):
+        if sum(combo) < steps:
+            parts = (*combo, steps - sum(combo))
+            points.append(np.array(parts, dtype=float) * n_agents / steps)
+    return points
+
+
+def undominated(vectors_KA: np.ndarray) -> np.ndarray:
+    """The rows no other row is at least as large as in every entry (and larger in one).
+
+    For weights ``c >= 0`` a dominated policy never has the larger team value, so among
+    the wanted ones it adds no region, and among the others it draws no boundary.
+    """
+    keep = np.ones(len(vectors_KA), dtype=bool)
+    for k, v_A in enumerate(vectors_KA):
+        if keep[k]:
+            ge_K = (vectors_KA >= v_A - 1e-12).all(1) & (vectors_KA > v_A + 1e-12).any(1)
+            keep[k] = not ge_K.any()
+    return vectors_KA[keep]
+
+
+def _chebyshev(good_A: np.ndarray, bad_KA: np.ndarray) -> tuple[np.ndarray, float]:
+    """The centre and radius of the largest ball (in the plane ``sum c = A``) inside the
+    simplex where ``good`` beats every ``bad`` policy; radius <= 0: nowhere."""
+    from scipy.optimize import linprog  # only design needs an LP solver
+
+    A = good_A.size
+    n_KA = good_A - bad_KA  # good wins where n . c > 0
+    plane_K = np.linalg.norm(n_KA - n_KA.mean(1, keepdims=True), axis=1)
+    flat_K = plane_K < 1e-12  # the same value everywhere on the simplex
+    if (n_KA[flat_K].sum(1) <= 1e-9).any():
+        return np.full(A, 1.0), -math.inf
+    face = math.sqrt(1.0 - 1.0 / A)  # the distance to the face c_j = 0 is c_j / face
+    rows = np.block([[-n_KA[~flat_K], plane_K[~flat_K, None]], [-np.eye(A), np.full((A, 1), face)]])
+    result = linprog(
+        c=[0.0] * A + [-1.0],
+        A_ub=rows,
+        b_ub=np.zeros(len(rows)),
+        A_eq=np.array([[1.0] * A + [0.0]]),
+        b_eq=[float(A)],
+        bounds=[(0.0, None)] * A + [(None, None)],
+        method="highs",
+    )
+    if result.status != 0:
+        return np.full(A, 1.0), -math.inf
+    return np.asarray(result.x[:A]), float(result.x[A])
+
+
+def _probes(c_A: np.ndarray, radius: float) -> list[np.ndarray]:
+    """Points around ``c_A`` in the simplex's plane, at 0.9 of ``radius``."""
+    A = c_A.size
+    points = []
+    for j in range(A):
+        u_A = np.eye(A)[j] - 1.0 / A
+        u_A /= np.linalg.norm(u_A)
+        points += [c_A + 0.9 * radius * u_A, c_A - 0.9 * radius * u_A]
+    return [np.clip(p, 0.0, None) for p in points]
+
+
+@dataclass(frozen=True)
+class Design:
+    """The weights found for a want, and how firmly the solver backs them."""
+
+    agents: tuple[str, ...]
+    want: str
+    weights: dict[str, float]
+    """Each agent's reward weight, ``sum = A`` (those of ``graph``)."""
+    outcomes: list[dict[str, float]]
+    """The solver's optimal outcomes at ``weights`` (each meets the want)."""
+    radius: float
+    """The largest ball around ``weights`` (in the plane ``sum c = A``) inside the simplex
+    and the region where the want stays optimal (``Policies.radius``)."""
+    boundary: float
+    """Distance from ``weights`` to the nearest weights where an unwanted policy the
+    solver found becomes optimal (the simplex's faces not counted)."""
+    value_margin: float
+    """Team value of the designed policy minus the best unwanted policy found, at ``weights``
+    (policies dominated by another, never optimal for positive weights, left out)."""
+    alternatives: int
+    """Unwanted policies the solver found optimal somewhere, undominated (the programme's
+    constraints)."""
+    solves: int
+    gamma: float
+    graph: RelationalGraph
+
+    def to_dict(self) -> dict:
+        return {
+            "agents": list(self.agents),
+            "want": self.want,
+            "weights": self.weights,
+            "outcomes": self.outcomes,
+            "radius": _finite(self.radius),
+            "boundary": _finite(self.boundary),
+            "value_margin": _finite(self.value_margin),
+            "alternatives": self.alternatives,
+            "solves": self.solves,
+            "gamma": self.gamma,
+            "graph": self.graph.to_dict(),
+        }
+
+
+def _finite(x: float) -> float | None:
+    """JSON has no infinity or NaN: None (no unwanted policy found) instead."""
+    return round(x, 6) if math.isfinite(x) else None
+
+
+def graph_for_weights(agents: Sequence[str], c_A: np.ndarray, name: str) -> RelationalGraph:
+    """A relational graph whose reward weights are ``c_A`` (each at most ``A``): every
+    agent's self-loop first, then edges from the others in the env's order, each <= 1."""
+    edges = []
+    for j, target in enumerate(agents):
+        left = float(c_A[j])
+        for source in [target, *(a for a in agents if a != target)]:
+            w = round(min(1.0, left), 6)
+            if w > 0:
+                edges.append((source, target, w))
+            left -= w
+    return RelationalGraph(tuple(agents), tuple(edges), name)
+
+
+def design(
+    model: JointModel,
+    want: Want,
+    gamma: float,
+    grid_steps: int | None = None,
+    max_rounds: int = 40,
+    name: str = "designed",
+    policies: Policies | None = None,
+) -> Design:
+    """The weights with the largest margin that make ``want`` the solver's unique optimum
+    (every optimal outcome meets it); ``DesignError`` when no weights do. ``policies``
+    collects what the solver reported (pass one to assess other weights against it)."""
+    agents = tuple(model.core.agents)
+    A = len(agents)
+    policies = policies if policies is not None else Policies(agents, want)
+    steps = grid_steps or GRID_STEPS.get(A, 4)
+    for c_A in simplex_grid(A, steps):
+        policies.add(model, c_A, gamma)
+    while not len(policies.split()[0]) and steps < FINEST.get(A, 8):
+        steps *= 2  # a thin region: look closer before saying no weights do it
+        for c_A in simplex_grid(A, steps):
+            policies.add(model, c_A, gamma)
+    for _ in range(max_rounds):
+        good, bad = policies.split()
+        if not len(good):
+            raise DesignError(
+                f"no weights make {want} optimal (none found on a weight grid of step"
+                f" {A / steps:.2g}): {_nearest(policies)}"
+            )
+        c_A, radius = max((_chebyshev(g, bad) for g in good), key=lambda cr: cr[1])
+        if radius <= 1e-9:
+            raise DesignError(
+                f"no weights make {want} the unique optimum (every wanted policy the solver"
+                f" found is beaten or tied by another everywhere): {_nearest(policies)}"
+            )
+        graph = graph_for_weights(agents, c_A, name)
+        c_A = graph.weights()  # the weights as the graph file will carry them
+        outcomes = policies.add(model, c_A, gamma)
+        around = [o for p in _probes(c_A, radius) for o in policies.add(model, p, gamma)]
+        if all(want.holds(o) for o in [*outcomes, *around]):
+            return Design(
+                agents=agents,
+                want=str(want),
+                weights={a: round(float(c), 6) for a, c in zip(agents, c_A, strict=True)},
+                outcomes=outcomes,
+                radius=policies.radius(c_A),
+                boundary=policies.boundary_distance(c_A),
+                value_margin=policies.value_margin(c_A),
+                alternatives=len(policies.split()[1]),
+                solves=policies.solves,
+                gamma=gamma,
+                graph=graph,
+            )
+    raise DesignError(f"no stable design for {want} after {max_rounds} rounds of the solver")
+
+
+def _nearest(policies: Policies) -> str:
+    """The optimal outcome found nearest to the want, and weights where it is optimal."""
+    agents = policies.agents
+    best, c_A = min(
+        policies.found.values(),
+        key=lambda oc: policies.want.violation(dict(zip(agents, oc[0], strict=True))),
+    )
+    text = " ".join(f"{a}={v:g}" for a, v in zip(agents, best, strict=True))
+    where = ",".join(f"{c:.3g}" for c in c_A)
+    return f"the nearest optimal outcome found is {text} (optimal at weights {where})"
+
+
+def summary_lines(result: Design) -> list[str]:
+    """What ``relnet design`` prints."""
+    weights = ", ".join(f"{a}={c:g}" for a, c in result.weights.items())
+    lines = [
+        f"want: {result.want}",
+        f"weights: {weights} (gamma {result.gamma:g})",
+        f"margin: {result.value_margin:.4g} in team value over the best unwanted policy found;"
+        f" {result.boundary:.4g} to the nearest region boundary, {result.radius:.4g} to it or"
+        f" a zero weight (weights summing to {len(result.agents)})",
+        f"solver: {result.solves} solves, {result.alternatives} unwanted optimal policies found",
+        "optimal outcome(s) at these weights:",
+    ]
+    lines += ["  " + " ".join(f"{a}={v:g}" for a, v in o.items()) for o in result.outcomes]
+    return lines
+
+
+def write_graph(path: Path, result: Design) -> Path:
+    """The designed graph as a file ``--graph`` reads."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json_bytes(result.graph.to_dict()))
+    return path
+
+
+def verified(result: Design, want: Want, summary: Mapping[str, Any]) -> dict[str, Any]:
+    """How many seeds of a training run's summary end at the wanted outcome."""
+    agents = list(result.agents)
+    per_seed = zip(*(summary["final"][a]["per_seed"] for a in agents), strict=True)
+    holds = [
+        None not in values and want.holds(dict(zip(agents, values, strict=True)))
+        for values in per_seed
+    ]
+    return {"seeds": len(holds), "holds": sum(holds), "holds_per_seed": holds}
+
+
+def write_result(path: Path, result: Design, share: Mapping[str, Any] | None = None) -> None:
+    """``design.json``: the design, and the trained share when it was verified."""
+    data = result.to_dict() | ({"verified": dict(share)} if share is not None else {})
+    write_atomic(path, json_bytes(data))

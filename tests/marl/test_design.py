@@ -1,0 +1,146 @@
+"""``relnet design``: the weights it finds make the want the solver's unique optimum,
+with the margin it states; wants no weights can meet are refused in one line."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from relnet_envs import make_core
+from relnet_envs.solver import enumerate_states, solve
+from relnet_marl import design
+from relnet_marl.cli import main
+from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.graphs import resolve_graph
+
+
+def _model(env: str, **kwargs):
+    return enumerate_states(make_core(env, **kwargs))
+
+
+def _unique(model, weights, want: design.Want, gamma: float = 0.99) -> bool:
+    outcomes = solve(model, list(weights), gamma=gamma).outcomes
+    return all(want.holds(o) for o in outcomes)
+
+
+def test_the_chebyshev_centre_of_a_hand_drawn_region() -> None:
+    """Two agents, weights summing to 2: the wanted policy (1, 0) beats (0, 1) where
+    c_red > c_blue, and the simplex ends where c_blue = 0. Halfway between, in the plane:
+    (1.5, 0.5), at sqrt(2)/2 from both."""
+    c_A, radius = design._chebyshev(np.array([1.0, 0.0]), np.array([[0.0, 1.0]]))
+    assert c_A == pytest.approx([1.5, 0.5], abs=1e-7)
+    assert radius == pytest.approx(math.sqrt(2) / 2, abs=1e-7)
+    # beaten everywhere: no region
+    assert design._chebyshev(np.array([0.0, 0.0]), np.array([[1.0, 1.0]]))[1] <= 0
+
+
+def test_dominated_policies_are_left_out() -> None:
+    found = np.array([[1.0, 1.0], [0.5, 1.0], [2.0, 0.0], [1.0, 1.0 - 1e-3], [0.0, 2.0]])
+    kept = {tuple(v) for v in design.undominated(found)}
+    assert kept == {(1.0, 1.0), (2.0, 0.0), (0.0, 2.0)}
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_graph_carries_the_weights_it_was_made_for(seed: int) -> None:
+    agents = ("red", "blue", "green", "yellow")
+    rng = np.random.default_rng(seed)
+    c_A = rng.dirichlet(np.full(4, 0.5)) * 4
+    graph = design.graph_for_weights(agents, c_A, "x")
+    assert graph.weights() == pytest.approx(c_A, abs=1e-5)
+    assert all(0 < w <= 1 for _, _, w in graph.edges)
+
+
+WANTS = [
+    # (world, conditions, order): the outcomes the paper's graphs steer to, and others
+    (("switch", {"n_agents": 2}), ["red=3.8", "blue=4.4"], None),
+    (("switch", {"n_agents": 3}), [], "green,blue,red"),
+    (("switch", {"n_agents": 3}), ["blue=4.4", "red>3.5"], None),
+    (("resource_grid", {"scenario": "rc_bc"}), ["red=5", "blue=8"], None),
+    (("resource_grid", {"scenario": "rc_rm"}), ["red=7", "blue=-4"], None),
+]
+
+
+@pytest.mark.parametrize(("world", "conditions", "order"), WANTS)
+def test_the_design_is_the_unique_optimum_within_its_radius(world, conditions, order) -> None:
+    env, kwargs = world
+    model = _model(env, **kwargs)
+    want = design.parse_want(conditions, order, model.core.agents)
+    result = design.design(model, want, gamma=0.99)
+    c_A = result.graph.weights()
+    assert c_A.sum() == pytest.approx(len(c_A), abs=1e-4)
+    assert result.outcomes
+    assert all(want.holds(o) for o in result.outcomes)
+    assert _unique(model, c_A, want)
+    assert result.radius > 0
+    assert result.value_margin > 0 or math.isnan(result.value_margin)
+    # anywhere within half the radius, in the plane, the want is still the optimum
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        u_A = rng.normal(size=c_A.size)
+        u_A -= u_A.mean()
+        u_A /= np.linalg.norm(u_A)
+        assert _unique(model, np.clip(c_A + 0.5 * result.radius * u_A, 0, None), want)
+
+
+def test_a_want_no_weights_can_meet_is_refused_with_the_nearest() -> None:
+    model = _model("switch", n_agents=2)
+    want = design.parse_want(["red=4.4", "blue=4.4"], None, model.core.agents)
+    with pytest.raises(design.DesignError, match=r"no weights make .* nearest .* red=4\.4"):
+        design.design(model, want, gamma=0.99)
+
+
+@pytest.mark.parametrize(
+    ("conditions", "order", "message"),
+    [
+        (["pink=1"], None, "no agent 'pink'"),
+        (["red~1"], None, "expected AGENT=VALUE"),
+        ([], "red", "at least two agents"),
+        ([], "red,red", "twice"),
+        ([], None, "say what is wanted"),
+    ],
+)
+def test_bad_wants_name_the_problem(conditions, order, message) -> None:
+    with pytest.raises(design.DesignError, match=message):
+        design.parse_want(conditions, order, ("red", "blue"))
+
+
+def test_relnet_design_writes_a_graph_the_solver_agrees_with(tmp_path, capsys) -> None:
+    out = tmp_path / "g.json"
+    argv = ["design", "--env", "switch", "--n-agents", "3", "--want", "blue=4.4,green>3.8"]
+    assert main([*argv, "--out", str(out)]) == 0
+    assert "margin:" in capsys.readouterr().out
+    graph = resolve_graph(str(out))
+    [outcome] = solve(make_core("switch", n_agents=3), graph.weights().tolist()).outcomes
+    assert outcome["blue"] == 4.4
+    assert outcome["green"] > 3.8
+
+
+def test_relnet_design_refuses_in_one_line(capsys) -> None:
+    assert main(["design", "--env", "switch", "--want", "red=4.4,blue=4.4"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert err.startswith("relnet: error: no weights make")
+    assert main(["design", "--verify", "--order", "red,blue"]) == 2
+    assert "--experiment" in capsys.readouterr().err
+
+
+def test_relnet_design_verify_trains_the_preset_with_the_graph(tmp_path, capsys) -> None:
+    """A short budget: what is checked is that the preset trains with the designed
+    graph and the share is counted from its summary, seed by seed."""
+    out = tmp_path / "d"
+    argv = ["design", "--experiment", "rc-b", "--want", "red=-4,blue=7", "--verify"]
+    assert main([*argv, "--seeds", "2", "--episodes", "40", "--out", str(out)]) == 0
+    record = json.loads((out / "design.json").read_text())
+    config = json.loads((out / "run" / "config.json").read_text())
+    assert config["reward"]["graph"] == str(out / "designed.json")
+    assert config["env"]["kwargs"]["scenario"] == EXPERIMENTS["rc-b"].scenario
+    assert config["run"]["episodes"] == 40
+    summary = json.loads((out / "run" / "summary.json").read_text())
+    final = summary["final"]
+    per_seed = zip(final["red"]["per_seed"], final["blue"]["per_seed"], strict=True)
+    expected = [r == -4 and b == 7 for r, b in per_seed]
+    assert record["verified"]["holds_per_seed"] == expected
+    assert f"verified: {sum(expected)} of 2 seeds" in capsys.readouterr().out
