@@ -179,6 +179,11 @@ EXAMPLES = {
             "relnet sweep --env switch --n-agents 3 --graph g --weight red=0:1:11"
             " --weight blue=1:3:11 --out runs/sweep_g",
         ),
+        (
+            "and trained: switch2-b's preset at 7 weights of red, 10 seeds each, on Ray",
+            "relnet sweep --experiment switch2-b --weight red=0.5:2:7 --train --seeds 10"
+            " --backend ray --out runs/sweep_trained",
+        ),
     ],
     "design": [
         (
@@ -371,8 +376,21 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument(
         "--graph", metavar="NAME|FILE", help="the other agents' weights (default: 1 each)"
     )
-    sweep.add_argument("--gamma", type=float, default=0.99)
+    sweep.add_argument("--gamma", type=float, help="default: the world's trained gamma")
     sweep.add_argument("--out", help="write sweep.json, sweep.csv and sweep.png here")
+    _add_training_check(sweep, "--train", "train every point (--out/points/K), count its seeds")
+
+
+def _add_training_check(parser: argparse.ArgumentParser, flag: str, text: str) -> None:
+    """The flags of a command that checks the solver's answer by training (``flag``)."""
+    parser.add_argument(
+        "--experiment", metavar="ID", help="a paper experiment's world and preset (to train)"
+    )
+    parser.add_argument(flag, dest="train", action="store_true", help=text)
+    parser.add_argument("--seeds", type=int, default=10, help="seeds per trained run (10)")
+    parser.add_argument("--episodes", type=int, help="budget (default: the preset's)")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local")
+    parser.add_argument("--address", help="a running Ray cluster's address (--backend ray)")
 
 
 def _add_design(sub: argparse._SubParsersAction) -> None:
@@ -381,9 +399,6 @@ def _add_design(sub: argparse._SubParsersAction) -> None:
         sub, "design", "the reward weights that make a wanted outcome the team's optimum"
     )
     _add_core_env(design)
-    design.add_argument(
-        "--experiment", metavar="ID", help="a paper experiment's world, gamma and budget"
-    )
     design.add_argument(
         "--want",
         action="append",
@@ -400,13 +415,7 @@ def _add_design(sub: argparse._SubParsersAction) -> None:
         help="write the graph here (FILE.json), or with --verify a directory (designed.json,"
         " design.json, the training run)",
     )
-    design.add_argument(
-        "--verify", action="store_true", help="train --experiment's preset with the graph"
-    )
-    design.add_argument("--seeds", type=int, default=10, help="seeds to verify with (10)")
-    design.add_argument(
-        "--episodes", type=int, help="verify with this budget (default: the experiment's)"
-    )
+    _add_training_check(design, "--verify", "train the preset with the graph, count its seeds")
 
 
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
@@ -681,13 +690,17 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
     from relnet_marl import sweep
     from relnet_marl.envs import make_core
 
-    core = make_core(_env_config(args))
+    config, gamma = _checked_world(args, "--train")
+    core = make_core(config.env)
     base = {}
     if args.graph:
         graph = resolve_graph(args.graph).for_agents(core.agents)
         base = dict(zip(core.agents, graph.weights().tolist(), strict=True))
     axes, points = sweep.weight_grid(core.agents, base, args.weight)
-    result = sweep.sweep(enumerate_states(core), points, args.gamma)
+    result = sweep.sweep(enumerate_states(core), points, gamma)
+    if args.train:
+        out = Path(args.out)
+        sweep.train_points(result, config, out, lambda c, d: _train_resumable(args, c, d))
     print("\n".join(sweep.summary_lines(result)))
     if args.out:
         sweep.write(Path(args.out), result, axes)
@@ -697,48 +710,65 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
 def _cmd_design(args: argparse.Namespace) -> int:
     from relnet_envs.solver import enumerate_states
     from relnet_marl import design
-    from relnet_marl.envs import make_core, resolve_config
-    from relnet_marl.experiments import EXPERIMENTS
+    from relnet_marl.envs import make_core
 
-    if args.verify and not args.experiment:
-        raise UsageError("--verify trains an experiment's preset: give --experiment ID")
-    if args.verify and not args.out:
-        raise UsageError("--verify needs --out DIR for the training run")
-    if args.experiment:
-        if args.experiment not in EXPERIMENTS:
-            raise UsageError(f"no experiment {args.experiment!r} (relnet reproduce --list)")
-        config = EXPERIMENTS[args.experiment].config(seeds=tuple(range(args.seeds)))
-        config.run.episodes = args.episodes or config.run.episodes
-    else:
-        config = TrainConfig()
-        config.env = _env_config(args)
-    resolved = resolve_config(config)
-    gamma = resolved.learner.gamma if args.gamma is None else args.gamma
+    config, gamma = _checked_world(args, "--verify")
     core = make_core(config.env)
     want = design.parse_want(args.want, args.order, core.agents)
     result = design.design(enumerate_states(core), want, gamma)
     print("\n".join(design.summary_lines(result)))
-    if args.out and not args.verify:
+    if args.out and not args.train:
         design.write_graph(Path(args.out), result)
         print(f"wrote {args.out} (use it with --graph {args.out})", file=sys.stderr)
-    if not args.verify:
+    if not args.train:
         return 0
     out = Path(args.out)
     config.reward.graph = str(design.write_graph(out / "designed.json", result))
-    summary = _train_verify(config, out / "run")
+    summary = _train_resumable(args, config, out / "run")
     share = design.verified(result, want, summary)
     design.write_result(out / "design.json", result, share)
     print(f"verified: {share['holds']} of {share['seeds']} seeds end at the wanted outcome")
     return 0
 
 
-def _train_verify(config: TrainConfig, run_dir: Path) -> dict:
-    """Train ``config`` into ``run_dir`` (resumed if there), split over the planned workers."""
+def _checked_world(args: argparse.Namespace, flag: str) -> tuple[TrainConfig, float]:
+    """The world (and, to train, the preset) of ``solve``-like commands that can check
+    their answer by training: ``--experiment``'s, else the env flags' with its defaults;
+    and the discount the solver uses (the one training would)."""
+    from relnet_marl.envs import resolve_config
+    from relnet_marl.experiments import EXPERIMENTS
+
+    if args.train and not args.out:
+        raise UsageError(f"{flag} needs --out DIR for the training runs")
+    if args.address and args.backend != "ray":
+        raise UsageError("--address needs --backend ray")
+    seeds = tuple(range(args.seeds))
+    if args.experiment:
+        if args.experiment not in EXPERIMENTS:
+            raise UsageError(f"no experiment {args.experiment!r} (relnet reproduce --list)")
+        config = EXPERIMENTS[args.experiment].config(seeds=seeds)
+    else:
+        config = TrainConfig()
+        config.env = _env_config(args)
+        config.run.seeds = seeds
+    config.run.episodes = args.episodes or config.run.episodes
+    gamma = resolve_config(config).learner.gamma if args.gamma is None else args.gamma
+    return config, gamma
+
+
+def _train_resumable(args: argparse.Namespace, config: TrainConfig, run_dir: Path) -> dict:
+    """Train ``config`` into ``run_dir`` (resumed, or kept when finished), split over the
+    planned workers on ``--backend``; its summary."""
+    from relnet_marl.run.directory import RunDir
     from relnet_marl.workers import planned_workers, train_split
 
+    if RunDir(run_dir).is_finished_run_of(config):
+        return RunDir(run_dir).read_summary()
     workers = planned_workers(config, run_dir, resume=True)
     log = functools.partial(print, file=sys.stderr)
-    return train_split(config, run_dir, True, log, workers=workers, progress=True)
+    return train_split(
+        config, run_dir, True, log, backend=args.backend, address=args.address, workers=workers
+    )
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from relnet_envs.solver import JointModel, solve
-from relnet_marl.graphs import RelationalGraph
+from relnet_marl.graphs import RelationalGraph, graph_with_weights
 from relnet_marl.run.directory import json_bytes, write_atomic
 
 TOL = 1e-6
@@ -302,20 +302,6 @@ def _finite(x: float) -> float | None:
     return round(x, 6) if math.isfinite(x) else None
 
 
-def graph_for_weights(agents: Sequence[str], c_A: np.ndarray, name: str) -> RelationalGraph:
-    """A relational graph whose reward weights are ``c_A`` (each at most ``A``): every
-    agent's self-loop first, then edges from the others in the env's order, each <= 1."""
-    edges = []
-    for j, target in enumerate(agents):
-        left = float(c_A[j])
-        for source in [target, *(a for a in agents if a != target)]:
-            w = round(min(1.0, left), 6)
-            if w > 0:
-                edges.append((source, target, w))
-            left -= w
-    return RelationalGraph(tuple(agents), tuple(edges), name)
-
-
 def design(
     model: JointModel,
     want: Want,
@@ -351,7 +337,7 @@ def design(
                 f"no weights make {want} the unique optimum (every wanted policy the solver"
                 f" found is beaten or tied by another everywhere): {_nearest(policies)}"
             )
-        graph = graph_for_weights(agents, c_A, name)
+        graph = graph_with_weights(agents, c_A, name)
         c_A = graph.weights()  # the weights as the graph file will carry them
         outcomes = policies.add(model, c_A, gamma)
         around = [o for p in _probes(c_A, radius) for o in policies.add(model, p, gamma)]

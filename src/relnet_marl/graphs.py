@@ -114,6 +114,26 @@ def self_loops(agents: Iterable[str], name: str = "") -> RelationalGraph:
     return RelationalGraph(agents, tuple((a, a, 1.0) for a in agents), name)
 
 
+def graph_with_weights(agents: Sequence[str], c_A: Sequence[float], name: str) -> RelationalGraph:
+    """A graph whose reward weights ``c_j`` are ``c_A`` (each between 0 and the number of
+    agents, the most a column of edges of at most 1 can add up to): every agent's
+    self-loop first, then edges from the others in the given order."""
+    edges = []
+    for j, target in enumerate(agents):
+        if not 0.0 <= c_A[j] <= len(agents) + 1e-9:
+            raise GraphError(
+                f"{target}'s weight {c_A[j]:g} is not a relational graph's: each of its"
+                f" {len(agents)} incoming edges is at most 1"
+            )
+        left = float(c_A[j])
+        for source in [target, *(a for a in agents if a != target)]:
+            w = round(min(1.0, left), 6)
+            if w > 0:
+                edges.append((source, target, w))
+            left -= w
+    return RelationalGraph(tuple(agents), tuple(edges), name)
+
+
 def _with_loops(agents: Sequence[str], extra: Sequence[Edge], name: str, loop: dict | None = None):
     loop = loop or {}
     loops = tuple((a, a, loop.get(a, 1.0)) for a in agents)

@@ -11,15 +11,21 @@ change what the team is steered to.
 Weights are given per agent: ``red=0:2:21`` sweeps red's weight over 21 evenly spaced
 values from 0 to 2 (both ends included), ``blue=1.5`` fixes blue's; an agent not named
 keeps its weight from ``--graph`` (default: 1, VDN's). One or two agents may be swept.
+
+With ``--train`` every point is also trained (a preset's config with a graph carrying the
+point's weights, one run directory per point, resumed where it stopped, split over
+workers or a Ray cluster), and each point records how many seeds end at the solver's
+optimum there: the map of where a weighting holds, with the evidence of training.
 """
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import itertools
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +33,9 @@ from typing import Any
 import numpy as np
 
 from relnet_envs.solver import JointModel, solve
+from relnet_marl.config import TrainConfig
 from relnet_marl.figures import pyplot, save_figure
+from relnet_marl.graphs import graph_with_weights
 from relnet_marl.run.directory import json_bytes, write_atomic
 
 MAX_AXES = 2
@@ -137,6 +145,43 @@ def sweep(model: JointModel, points: Sequence[Mapping[str, float]], gamma: float
     }
 
 
+def at_optimum(
+    summary: Mapping[str, Any], outcomes: Sequence[Mapping[str, float]], agents: Sequence[str]
+) -> dict[str, Any]:
+    """Which seeds of a trained run end at one of the solver's optimal outcomes."""
+    finals = zip(*(summary["final"][a]["per_seed"] for a in agents), strict=True)
+    holds = [
+        None not in f
+        and any(all(abs(v - o[a]) < 1e-6 for v, a in zip(f, agents, strict=True)) for o in outcomes)
+        for f in finals
+    ]
+    return {"seeds": len(holds), "at_optimum": sum(holds), "per_seed": holds}
+
+
+def train_points(
+    result: dict[str, Any],
+    base: TrainConfig,
+    out_dir: Path,
+    train: Callable[[TrainConfig, Path], Mapping[str, Any]],
+) -> None:
+    """Train ``base`` at every point, each with a graph of that point's weights, into
+    ``out_dir/points/K`` (a finished point is kept, a partial one resumed by ``train``),
+    and record at each point how many seeds end at the solver's optimum there."""
+    agents = result["agents"]
+    graphs = [  # all of them first: a weight no graph can carry is refused before training
+        graph_with_weights(agents, [row["weights"][a] for a in agents], f"point {k}")
+        for k, row in enumerate(result["points"])
+    ]
+    (out_dir / "graphs").mkdir(parents=True, exist_ok=True)
+    for k, (row, graph) in enumerate(zip(result["points"], graphs, strict=True)):
+        path = out_dir / "graphs" / f"point{k}.json"
+        write_atomic(path, json_bytes(graph.to_dict()))
+        config = copy.deepcopy(base)
+        config.reward.graph = str(path)
+        summary = train(config, out_dir / "points" / str(k))
+        row["trained"] = at_optimum(summary, row["outcomes"], agents)
+
+
 def _label(region: Mapping[str, Any]) -> str:
     texts = [" ".join(f"{a} {v:g}" for a, v in o.items()) for o in region["outcomes"]]
     return " | ".join(texts) if len(texts) < 3 else f"{texts[0]} | ... ({len(texts)} optima)"
@@ -146,13 +191,18 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
     agents = result["agents"]
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
+    trained = "trained" in result["points"][0]
     header = [*(f"c_{a}" for a in agents), "team_value", "region", "optima"]
-    w.writerow([*header, *(f"return_{a}" for a in agents)])
+    header += [f"return_{a}" for a in agents]
+    w.writerow(header + (["trained_seeds", "trained_at_optimum"] if trained else []))
     for row in result["points"]:
         first = row["outcomes"][0]
         weights = [f"{row['weights'][a]:g}" for a in agents]
         value, n_optima = f"{row['team_value']:.9g}", len(row["outcomes"])
-        w.writerow([*weights, value, row["region"], n_optima, *(f"{first[a]:g}" for a in agents)])
+        cells = [*weights, value, row["region"], n_optima, *(f"{first[a]:g}" for a in agents)]
+        if trained:
+            cells += [row["trained"]["seeds"], row["trained"]["at_optimum"]]
+        w.writerow(cells)
     return out.getvalue().encode()
 
 
@@ -173,6 +223,12 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             ax.plot(x, ys, marker=".", label=agent)
         ax.set_ylabel("optimal return (first optimum)")
         ax.legend(loc="lower right", fontsize=8)
+        if "trained" in result["points"][0]:
+            share = [r["trained"]["at_optimum"] / r["trained"]["seeds"] for r in result["points"]]
+            twin = ax.twinx()
+            twin.plot(x, share, "ks--", ms=4, label="trained: share of seeds at the optimum")
+            twin.set(ylim=(-0.05, 1.05), ylabel="share of seeds at the optimum")
+            twin.legend(loc="lower left", fontsize=8)
     else:
         grid = ids.reshape(len(axes[0].values), len(axes[1].values))
         a0, a1 = axes[0].values, axes[1].values
@@ -189,6 +245,17 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             interpolation="nearest",
         )
         ax.set_ylabel(f"c_{axes[0].agent}")
+        if "trained" in result["points"][0]:
+            for row in result["points"]:
+                t = row["trained"]
+                ax.text(
+                    row["weights"][axes[1].agent],
+                    row["weights"][axes[0].agent],
+                    f"{t['at_optimum']}/{t['seeds']}",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                )
     ax.set_xlabel(f"c_{axes[-1].agent}")
     handles = [
         plt.Rectangle((0, 0), 1, 1, color=cmap(r["region"] % cmap.N), alpha=0.7) for r in regions
@@ -216,4 +283,10 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
     ]
     for region, n in zip(result["regions"], counts, strict=True):
         lines.append(f"  region {region['region']} ({n} points): {_label(region)}")
+    if "trained" in result["points"][0]:
+        lines.append("trained: seeds at the solver's optimum, per point")
+        for row in result["points"]:
+            weights = " ".join(f"{a}={c:g}" for a, c in row["weights"].items())
+            t = row["trained"]
+            lines.append(f"  {weights}: {t['at_optimum']} of {t['seeds']}")
     return lines

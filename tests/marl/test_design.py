@@ -14,7 +14,7 @@ from relnet_envs.solver import enumerate_states, solve
 from relnet_marl import design
 from relnet_marl.cli import main
 from relnet_marl.experiments import EXPERIMENTS
-from relnet_marl.graphs import resolve_graph
+from relnet_marl.graphs import GraphError, graph_with_weights, resolve_graph
 
 
 def _model(env: str, **kwargs):
@@ -48,9 +48,14 @@ def test_a_graph_carries_the_weights_it_was_made_for(seed: int) -> None:
     agents = ("red", "blue", "green", "yellow")
     rng = np.random.default_rng(seed)
     c_A = rng.dirichlet(np.full(4, 0.5)) * 4
-    graph = design.graph_for_weights(agents, c_A, "x")
+    graph = graph_with_weights(agents, c_A, "x")
     assert graph.weights() == pytest.approx(c_A, abs=1e-5)
     assert all(0 < w <= 1 for _, _, w in graph.edges)
+
+
+def test_weights_no_graph_can_carry_are_refused() -> None:
+    with pytest.raises(GraphError, match=r"red's weight 2\.5 is not a relational graph's"):
+        graph_with_weights(("red", "blue"), [2.5, 1.0], "x")
 
 
 WANTS = [
@@ -124,7 +129,7 @@ def test_relnet_design_refuses_in_one_line(capsys) -> None:
     assert err.count("\n") == 1
     assert err.startswith("relnet: error: no weights make")
     assert main(["design", "--verify", "--order", "red,blue"]) == 2
-    assert "--experiment" in capsys.readouterr().err
+    assert "--verify needs --out DIR" in capsys.readouterr().err
 
 
 def test_relnet_design_verify_trains_the_preset_with_the_graph(tmp_path, capsys) -> None:
