@@ -149,3 +149,26 @@ def test_relnet_design_verify_trains_the_preset_with_the_graph(tmp_path, capsys)
     expected = [r == -4 and b == 7 for r, b in per_seed]
     assert record["verified"]["holds_per_seed"] == expected
     assert f"verified: {sum(expected)} of 2 seeds" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("exp_id", list(EXPERIMENTS))
+def test_every_paper_experiments_outcome_gets_a_design(exp_id: str) -> None:
+    """The outcome each experiment's graph steers to (the solver's optimum under it) is
+    the unique optimum under the designed weights, at least as far from a boundary."""
+    from relnet_marl.envs import make_core as make_env_core
+    from relnet_marl.envs import resolve_config
+
+    config = resolve_config(EXPERIMENTS[exp_id].config(seeds=(0,)))
+    model = enumerate_states(make_env_core(config.env))
+    agents = tuple(model.core.agents)
+    paper_A = resolve_graph(config.reward.graph).for_agents(agents).weights()
+    [outcome] = solve(model, paper_A.tolist(), gamma=config.learner.gamma).outcomes
+    want = design.Want(tuple(design.Condition(a, "=", v) for a, v in outcome.items()))
+    policies = design.Policies(agents, want)
+    result = design.design(model, want, config.learner.gamma, policies=policies)
+    assert _unique(model, result.graph.weights(), want, config.learner.gamma)
+    paper_c = paper_A * len(agents) / paper_A.sum()
+    policies.add(model, paper_c, config.learner.gamma)
+    designed = policies.radius(result.graph.weights())
+    assert designed >= policies.radius(paper_c) - 1e-6
