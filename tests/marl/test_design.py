@@ -3,6 +3,7 @@ with the margin it states; wants no weights can meet are refused in one line."""
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 
@@ -151,24 +152,37 @@ def test_relnet_design_verify_trains_the_preset_with_the_graph(tmp_path, capsys)
     assert f"verified: {sum(expected)} of 2 seeds" in capsys.readouterr().out
 
 
+@functools.cache
+def _world(name: str, kwargs_json: str):
+    """One joint model per world (Switch-4's takes a quarter of a minute to enumerate)."""
+    return enumerate_states(make_core(name, **json.loads(kwargs_json)))
+
+
+@functools.cache
+def _designed(name: str, kwargs_json: str, want: design.Want, gamma: float):
+    model = _world(name, kwargs_json)
+    policies = design.Policies(tuple(model.core.agents), want)
+    return design.design(model, want, gamma, policies=policies), policies
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("exp_id", list(EXPERIMENTS))
 def test_every_paper_experiments_outcome_gets_a_design(exp_id: str) -> None:
     """The outcome each experiment's graph steers to (the solver's optimum under it) is
-    the unique optimum under the designed weights, at least as far from a boundary."""
-    from relnet_marl.envs import make_core as make_env_core
+    the unique optimum under the designed weights, at least as far from a boundary.
+    Experiments of one world and outcome share their design."""
     from relnet_marl.envs import resolve_config
 
     config = resolve_config(EXPERIMENTS[exp_id].config(seeds=(0,)))
-    model = enumerate_states(make_env_core(config.env))
+    world = (config.env.name, json.dumps(config.env.kwargs, sort_keys=True))
+    model, gamma = _world(*world), config.learner.gamma
     agents = tuple(model.core.agents)
     paper_A = resolve_graph(config.reward.graph).for_agents(agents).weights()
-    [outcome] = solve(model, paper_A.tolist(), gamma=config.learner.gamma).outcomes
+    [outcome] = solve(model, paper_A.tolist(), gamma=gamma).outcomes
     want = design.Want(tuple(design.Condition(a, "=", v) for a, v in outcome.items()))
-    policies = design.Policies(agents, want)
-    result = design.design(model, want, config.learner.gamma, policies=policies)
-    assert _unique(model, result.graph.weights(), want, config.learner.gamma)
+    result, policies = _designed(*world, want, gamma)
+    assert _unique(model, result.graph.weights(), want, gamma)
     paper_c = paper_A * len(agents) / paper_A.sum()
-    policies.add(model, paper_c, config.learner.gamma)
+    policies.add(model, paper_c, gamma)
     designed = policies.radius(result.graph.weights())
     assert designed >= policies.radius(paper_c) - 1e-6
