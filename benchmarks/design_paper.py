@@ -44,7 +44,7 @@ def assess(exp_id: str, models: dict) -> dict:
     row = {"id": exp_id, "graph": config.reward.graph, "gamma": gamma, "agents": list(agents)}
     if len(outcomes) != 1:
         return row | {"skipped": f"{len(outcomes)} tied optima under the paper's graph"}
-    want = design.Want(tuple(design.Condition(a, "=", v) for a, v in outcomes[0].items()))
+    want = design.exactly(outcomes[0])
     policies = design.Policies(agents, want)
     start = time.perf_counter()
     result = design.design(model, want, gamma, policies=policies, name=f"{exp_id}-designed")

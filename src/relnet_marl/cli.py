@@ -16,7 +16,7 @@ import sys
 import textwrap
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
@@ -31,6 +31,10 @@ from relnet_marl.config import (
     plain_text,
 )
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
+
+if TYPE_CHECKING:  # the commands import these when they run, to start fast
+    from relnet_envs.core import VectorCore
+    from relnet_marl.design import Want
 
 
 class UsageError(Exception):
@@ -191,9 +195,8 @@ EXAMPLES = {
             "relnet design --env switch --n-agents 3 --order green,blue,red --out g2.json",
         ),
         (
-            "the same want on switch3-g's world and budget, trained with 10 seeds to check it",
-            "relnet design --experiment switch3-g --order green,blue,red --verify --seeds 10"
-            " --out runs/design_g",
+            "a graph with more margin for switch3-g's outcome, trained as its preset, 10 seeds",
+            "relnet design --experiment switch3-g --verify --seeds 10 --out runs/design_g",
         ),
         (
             "ResourceGrid rc_bc: red gets 5 and blue 8",
@@ -714,7 +717,10 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     config, gamma = _checked_world(args, "--verify")
     core = make_core(config.env)
-    want = design.parse_want(args.want, args.order, core.agents)
+    if args.experiment and not args.want and args.order is None:
+        want = _experiment_outcome(config, core, gamma)
+    else:
+        want = design.parse_want(args.want, args.order, core.agents)
     result = design.design(enumerate_states(core), want, gamma)
     print("\n".join(design.summary_lines(result)))
     if args.out and not args.train:
@@ -729,6 +735,24 @@ def _cmd_design(args: argparse.Namespace) -> int:
     design.write_result(out / "design.json", result, share)
     print(f"verified: {share['holds']} of {share['seeds']} seeds end at the wanted outcome")
     return 0
+
+
+def _experiment_outcome(config: TrainConfig, core: VectorCore, gamma: float) -> Want:
+    """The outcome an experiment's own graph makes optimal, as a want (``design``'s
+    default with ``--experiment``: a graph with more margin for the same behaviour)."""
+    from relnet_envs.solver import solve
+    from relnet_marl import design
+
+    weights = resolve_graph(config.reward.graph).for_agents(core.agents).weights()
+    outcomes = solve(core, weights.tolist(), gamma=gamma).outcomes
+    if len(outcomes) != 1:
+        raise UsageError(
+            f"graph {config.reward.graph!r} has {len(outcomes)} tied optima: say which is"
+            " wanted (--want, --order)"
+        )
+    want = design.exactly(outcomes[0])
+    print(f"wanted: the outcome graph {config.reward.graph!r} makes optimal", file=sys.stderr)
+    return want
 
 
 def _checked_world(args: argparse.Namespace, flag: str) -> tuple[TrainConfig, float]:

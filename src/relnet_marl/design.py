@@ -131,6 +131,11 @@ def parse_want(conditions: Sequence[str], order: str | None, agents: Sequence[st
     return Want(tuple(parsed), ordered)
 
 
+def exactly(outcome: Mapping[str, float]) -> Want:
+    """The want "this outcome, every agent's return exactly"."""
+    return Want(tuple(Condition(a, "=", v) for a, v in outcome.items()))
+
+
 @dataclass
 class Policies:
     """Every optimal policy the solver has reported, by its discounted returns."""

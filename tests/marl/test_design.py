@@ -179,10 +179,19 @@ def test_every_paper_experiments_outcome_gets_a_design(exp_id: str) -> None:
     agents = tuple(model.core.agents)
     paper_A = resolve_graph(config.reward.graph).for_agents(agents).weights()
     [outcome] = solve(model, paper_A.tolist(), gamma=gamma).outcomes
-    want = design.Want(tuple(design.Condition(a, "=", v) for a, v in outcome.items()))
+    want = design.exactly(outcome)
     result, policies = _designed(*world, want, gamma)
     assert _unique(model, result.graph.weights(), want, gamma)
     paper_c = paper_A * len(agents) / paper_A.sum()
     policies.add(model, paper_c, gamma)
     designed = policies.radius(result.graph.weights())
     assert designed >= policies.radius(paper_c) - 1e-6
+
+
+def test_with_an_experiment_and_no_want_the_want_is_its_graphs_outcome(capsys) -> None:
+    assert main(["design", "--experiment", "switch2-b"]) == 0
+    captured = capsys.readouterr()
+    assert "want: red=3.8, blue=4.4" in captured.out
+    assert "the outcome graph 'b' makes optimal" in captured.err
+    assert main(["design", "--experiment", "nope"]) == 2
+    assert "no experiment 'nope'" in capsys.readouterr().err
