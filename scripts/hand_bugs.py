@@ -236,6 +236,34 @@ BUGS: list[tuple] = [
         'self.optimizer.load_state_dict(state["optimizer"])',
         ["tests/marl/test_resume_streams.py"],
     ),
+    (
+        "design's distance to a zero weight measured without the plane's slant",
+        "relnet_marl/design.py",
+        "    face = math.sqrt(1.0 - 1.0 / A)  # the distance to the face c_j = 0 is c_j / face",
+        "    face = 1.0",
+        ["tests/marl/test_design.py"],
+    ),
+    (
+        "the solver's discounted returns discounted one step too many",
+        "relnet_envs/solver.py",
+        "round(x + gamma**t * r, _DECIMALS + 3) for x, r in zip(dret, r_A, strict=True)",
+        "round(x + gamma ** (t + 1) * r, _DECIMALS + 3) for x, r in zip(dret, r_A, strict=True)",
+        ["tests/envs/test_solver.py"],
+    ),
+    (
+        "a resolved config handed on as the caller's own object, not a copy",
+        "relnet_marl/envs.py",
+        "        return copy.deepcopy(config)",
+        "        return config",
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "a second freeze forgets the agents frozen before",
+        "relnet_marl/learner.py",
+        "        self.agents = sorted({*self.agents, *agents})",
+        "        self.agents = sorted(agents)",
+        ["tests/marl/test_trainer.py", "tests/marl/test_components.py"],
+    ),
 ]
 
 

@@ -230,6 +230,23 @@ def test_frozen_agents_stop_changing_and_others_keep_learning() -> None:
         assert not torch.equal(old[:, 0], new[:, 0])
 
 
+def test_freezing_one_agent_after_another_keeps_both_frozen() -> None:
+    """The paper's schedule freezes agents at different episodes: a later freeze adds to
+    the earlier one, in memory and through a checkpoint."""
+    learner, batch = _learner(), _batch()
+    learner.freeze([1])
+    learner.update(batch)
+    learner.freeze([0])
+    restored = _learner()
+    restored.load_state_dict(learner.state_dict())
+    for trained in (learner, restored):
+        before = [p.detach().clone() for p in trained.net.parameters()]
+        trained.update(batch)
+        assert trained.frozen.agents == [0, 1]
+        for old, new in zip(before, trained.net.parameters(), strict=True):
+            assert torch.equal(old, new)
+
+
 def test_freezing_shared_parameters_is_refused() -> None:
     with pytest.raises(ValueError, match="per-agent"):
         _net(shared=True).agent_mask([0])
