@@ -36,9 +36,10 @@ import numpy as np
 from relnet_envs.solver import JointModel, solve
 from relnet_marl.graphs import RelationalGraph, graph_with_weights
 from relnet_marl.run.directory import json_bytes, write_atomic
+from relnet_marl.stats import OUTCOME_TOL
 
-TOL = 1e-6
-"""Returns within this of a wanted value count as equal (the solver rounds to 1e-6)."""
+TOL = OUTCOME_TOL
+"""Returns within this of a wanted value count as equal."""
 
 _OPS: dict[str, Callable[[float, float], bool]] = {
     ">=": lambda a, b: a >= b - TOL,

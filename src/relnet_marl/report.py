@@ -25,10 +25,9 @@ from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.run.directory import RunDir, write_atomic
 from relnet_marl.run.metrics import read_metrics
-from relnet_marl.stats import still_rising
+from relnet_marl.stats import is_one_of, still_rising
 
 AGENT_COLOURS = {"red": "#d62728", "blue": "#1f77b4", "green": "#2ca02c", "yellow": "#e6be00"}
-_TOL = 1e-6
 
 
 class ReportError(ValueError):
@@ -67,14 +66,7 @@ def at_optimum(
     shape. An outcome is optimal when it is one of ``optima`` (VDN: when its collective
     reward is the optimal collective reward); a missing return (None or NaN: a failed
     seed) never is."""
-    agents = list(returns)
-    values = np.stack([np.array(returns[a], dtype=float) for a in agents], axis=-1)  # (..., A)
-    targets = np.array([[o[a] for a in agents] for o in optima])  # (O, A)
-    if exp.is_vdn:
-        hits = np.abs(values.sum(-1)[..., None] - targets.sum(1)) < _TOL
-    else:
-        hits = (np.abs(values[..., None, :] - targets) < _TOL).all(axis=-1)
-    return hits.any(axis=-1)
+    return is_one_of(returns, optima, collective=exp.is_vdn)
 
 
 def success_rate(

@@ -1,13 +1,18 @@
-"""Summary statistics for a population of runs: the mean and a Student-t 95% interval.
+"""Summary statistics for a population of runs: the mean and a Student-t 95% interval,
+and whether outcomes are among the optima (the report's, compare's and sweep's test).
 
-scipy is not a dependency, so the t quantile is computed here from the regularised
-incomplete beta function (a continued fraction, as in Numerical Recipes) and bisection.
+The t quantile is computed here from the regularised incomplete beta function (a
+continued fraction, as in Numerical Recipes) and bisection, so summarising a run never
+imports scipy (only ``relnet design``'s linear programme does).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
 
 
 def _betacf(a: float, b: float, x: float) -> float:
@@ -100,3 +105,24 @@ def still_rising(curve_ST: Sequence[Sequence[float]]) -> tuple[float, float] | N
     if not big or 4 * sum(g > 0 for g in gains) < 3 * len(gains):
         return None
     return math.fsum(before) / len(before), math.fsum(last) / len(last)
+
+
+OUTCOME_TOL = 1e-6
+"""Returns within this of an optimum's count as it (the solver rounds to 1e-6)."""
+
+
+def is_one_of(
+    returns: Mapping[str, Any], optima: Sequence[Mapping[str, float]], collective: bool = False
+) -> np.ndarray:
+    """Whether each outcome is one of ``optima``: ``returns`` maps every agent to its
+    returns, an array of any shape (one entry per seed, or per seed and test); the result
+    has that shape. ``collective``: when its summed return is an optimum's. A missing
+    return (None or NaN: a failed seed) never is one."""
+    agents = list(returns)
+    values = np.stack([np.array(returns[a], dtype=float) for a in agents], axis=-1)  # (..., A)
+    targets = np.array([[o[a] for a in agents] for o in optima])  # (O, A)
+    if collective:
+        hits = np.abs(values.sum(-1)[..., None] - targets.sum(1)) < OUTCOME_TOL
+    else:
+        hits = (np.abs(values[..., None, :] - targets) < OUTCOME_TOL).all(axis=-1)
+    return hits.any(axis=-1)

@@ -37,6 +37,7 @@ from relnet_marl.config import TrainConfig
 from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import graph_with_weights
 from relnet_marl.run.directory import json_bytes, write_atomic
+from relnet_marl.stats import is_one_of
 
 MAX_AXES = 2
 MAX_POINTS = 100_000
@@ -149,12 +150,8 @@ def at_optimum(
     summary: Mapping[str, Any], outcomes: Sequence[Mapping[str, float]], agents: Sequence[str]
 ) -> dict[str, Any]:
     """Which seeds of a trained run end at one of the solver's optimal outcomes."""
-    finals = zip(*(summary["final"][a]["per_seed"] for a in agents), strict=True)
-    holds = [
-        None not in f
-        and any(all(abs(v - o[a]) < 1e-6 for v, a in zip(f, agents, strict=True)) for o in outcomes)
-        for f in finals
-    ]
+    finals = {a: summary["final"][a]["per_seed"] for a in agents}
+    holds = is_one_of(finals, outcomes).tolist()
     return {"seeds": len(holds), "at_optimum": sum(holds), "per_seed": holds}
 
 
