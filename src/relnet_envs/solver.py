@@ -36,9 +36,10 @@ class Solution:
     n_states: int
     """Reachable (time-free) states enumerated."""
     discounted: list[tuple[tuple[float, ...], tuple[float, ...]]] = field(default_factory=list)
-    """Every distinct pair (undiscounted, discounted per-agent returns) an optimal joint
-    policy ends with, agents in ``core.agents`` order. For a fixed policy the team value is
-    linear in its discounted returns, ``sum_j c_j D_j``: what ``relnet design`` solves over."""
+    """With ``solve(..., discounted=True)``: every distinct pair (undiscounted, discounted
+    per-agent returns) an optimal joint policy ends with, agents in ``core.agents`` order.
+    For a fixed policy the team value is linear in its discounted returns, ``sum_j c_j
+    D_j``: what ``relnet design`` solves over."""
 
 
 @dataclass(frozen=True)
@@ -142,9 +143,15 @@ def enumerate_states(core: VectorCore) -> JointModel:
 
 
 def solve(
-    world: VectorCore | JointModel, weights: Sequence[float], gamma: float = 0.99
+    world: VectorCore | JointModel,
+    weights: Sequence[float],
+    gamma: float = 0.99,
+    discounted: bool = False,
 ) -> Solution:
-    """Solve the joint MDP of ``world`` under team reward ``sum_j weights[j] * r_j``."""
+    """Solve the joint MDP of ``world`` under team reward ``sum_j weights[j] * r_j``;
+    ``discounted``: also each optimal policy's discounted returns (``Solution.discounted``,
+    off by default: tracking them slows tie-rich solves by up to half, and only
+    ``relnet design`` reads them)."""
     model = world if isinstance(world, JointModel) else enumerate_states(world)
     core = model.core
     n = core.n_agents
@@ -170,7 +177,7 @@ def solve(
     # Follow every optimal transition forward, keeping distinct return vectors (each
     # with its discounted counterpart: ties in team value may time rewards differently).
     tol = 1e-9 * max(1.0, float(np.abs(values).max()))
-    layer = {(model.start, (0.0,) * n, (0.0,) * n)}
+    layer = {(model.start, (0.0,) * n, (0.0,) * n if discounted else ())}
     ends: set[tuple[tuple[float, ...], tuple[float, ...]]] = set()
     for t in range(horizon):
         nxt_layer = set()
@@ -180,8 +187,13 @@ def solve(
             for k in lo + np.nonzero(q >= values[t][s] - tol)[0]:
                 r_A = model.reward_TA[k].tolist()
                 new_ret = tuple(round(x + r, _DECIMALS) for x, r in zip(ret, r_A, strict=True))
-                new_dret = tuple(
-                    round(x + gamma**t * r, _DECIMALS + 3) for x, r in zip(dret, r_A, strict=True)
+                new_dret = (
+                    tuple(
+                        round(x + gamma**t * r, _DECIMALS + 3)
+                        for x, r in zip(dret, r_A, strict=True)
+                    )
+                    if discounted
+                    else dret
                 )
                 if model.live_T[k] and t + 1 < horizon:
                     nxt_layer.add((int(next_T[k]), new_ret, new_dret))
@@ -193,5 +205,5 @@ def solve(
         team_value=float(values[0][model.start]),
         outcomes=[dict(zip(core.agents, o, strict=True)) for o in outcomes],
         n_states=model.n_states,
-        discounted=sorted(ends, reverse=True),
+        discounted=sorted(ends, reverse=True) if discounted else [],
     )

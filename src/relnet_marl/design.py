@@ -151,7 +151,7 @@ class Policies:
 
     def add(self, model: JointModel, c_A: np.ndarray, gamma: float) -> list[dict[str, float]]:
         """Solve at ``c_A``; record its optimal policies; return its outcomes."""
-        solution = solve(model, c_A.tolist(), gamma=gamma)
+        solution = solve(model, c_A.tolist(), gamma=gamma, discounted=True)
         self.solves += 1
         for outcome, discounted in solution.discounted:
             self.found.setdefault(discounted, (outcome, c_A))

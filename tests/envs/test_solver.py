@@ -74,17 +74,18 @@ def test_team_value_is_the_discounted_optimal_return() -> None:
 def test_each_optimal_policy_carries_its_discounted_returns() -> None:
     """Per agent, by hand (red first: 6 steps, then +5; blue on step 12), and for every
     tie of a degenerate weighting: the team value is ``c . D`` for each optimal policy."""
-    solution = solve(make_core("switch", n_agents=2), (1, 1), gamma=0.9)
+    solution = solve(make_core("switch", n_agents=2), (1, 1), gamma=0.9, discounted=True)
     red = sum(-0.1 * 0.9**t for t in range(6)) + 5 * 0.9**6
     blue = sum(-0.1 * 0.9**t for t in range(11)) + 5 * 0.9**11
     [(outcome, discounted)] = solution.discounted
     assert outcome == (4.4, 3.9)
     assert discounted == pytest.approx((red, blue), abs=1e-8)
-    ties = solve(make_core("switch", n_agents=3), (1, 0.5, 0), gamma=0.95)
+    ties = solve(make_core("switch", n_agents=3), (1, 0.5, 0), gamma=0.95, discounted=True)
     assert len(ties.discounted) > 1
     assert {o for o, _ in ties.discounted} == set(_outcomes(ties))
     for _, d in ties.discounted:
         assert np.dot((1, 0.5, 0), d) == pytest.approx(ties.team_value, abs=1e-7)
+    assert solve(make_core("switch", n_agents=2), (1, 1)).discounted == []
 
 
 def test_ties_are_all_reported() -> None:
