@@ -142,6 +142,45 @@ def enumerate_states(core: VectorCore) -> JointModel:
     )
 
 
+def _optimal_ends(
+    model: JointModel,
+    team_T: np.ndarray,
+    discount_T: np.ndarray,
+    values: np.ndarray,
+    gamma: float,
+    discounted: bool,
+) -> set[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """Follow every optimal transition forward from the start: the distinct return
+    vectors an optimal team ends with, each with its discounted counterpart (ties in team
+    value may time rewards differently; ``()`` unless ``discounted``)."""
+    n, horizon, next_T = model.core.n_agents, model.core.max_steps, model.next_T
+    tol = 1e-9 * max(1.0, float(np.abs(values).max()))
+    layer = {(model.start, (0.0,) * n, (0.0,) * n if discounted else ())}
+    ends: set[tuple[tuple[float, ...], tuple[float, ...]]] = set()
+    for t in range(horizon):
+        nxt_layer = set()
+        for s, ret, dret in layer:
+            lo, hi = model.seg_start_S[s], model.seg_start_S[s + 1]
+            q = team_T[lo:hi] + discount_T[lo:hi] * values[t + 1][next_T[lo:hi]]
+            for k in lo + np.nonzero(q >= values[t][s] - tol)[0]:
+                r_A = model.reward_TA[k].tolist()
+                new_ret = tuple(round(x + r, _DECIMALS) for x, r in zip(ret, r_A, strict=True))
+                new_dret = (
+                    tuple(
+                        round(x + gamma**t * r, _DECIMALS + 3)
+                        for x, r in zip(dret, r_A, strict=True)
+                    )
+                    if discounted
+                    else dret
+                )
+                if model.live_T[k] and t + 1 < horizon:
+                    nxt_layer.add((int(next_T[k]), new_ret, new_dret))
+                else:
+                    ends.add((new_ret, new_dret))
+        layer = nxt_layer
+    return ends
+
+
 def solve(
     world: VectorCore | JointModel,
     weights: Sequence[float],
@@ -174,32 +213,7 @@ def solve(
         q_T += team_T
         values[t] = np.maximum.reduceat(q_T, seg_S)
 
-    # Follow every optimal transition forward, keeping distinct return vectors (each
-    # with its discounted counterpart: ties in team value may time rewards differently).
-    tol = 1e-9 * max(1.0, float(np.abs(values).max()))
-    layer = {(model.start, (0.0,) * n, (0.0,) * n if discounted else ())}
-    ends: set[tuple[tuple[float, ...], tuple[float, ...]]] = set()
-    for t in range(horizon):
-        nxt_layer = set()
-        for s, ret, dret in layer:
-            lo, hi = model.seg_start_S[s], model.seg_start_S[s + 1]
-            q = team_T[lo:hi] + discount_T[lo:hi] * values[t + 1][next_T[lo:hi]]
-            for k in lo + np.nonzero(q >= values[t][s] - tol)[0]:
-                r_A = model.reward_TA[k].tolist()
-                new_ret = tuple(round(x + r, _DECIMALS) for x, r in zip(ret, r_A, strict=True))
-                new_dret = (
-                    tuple(
-                        round(x + gamma**t * r, _DECIMALS + 3)
-                        for x, r in zip(dret, r_A, strict=True)
-                    )
-                    if discounted
-                    else dret
-                )
-                if model.live_T[k] and t + 1 < horizon:
-                    nxt_layer.add((int(next_T[k]), new_ret, new_dret))
-                else:
-                    ends.add((new_ret, new_dret))
-        layer = nxt_layer
+    ends = _optimal_ends(model, team_T, discount_T, values, gamma, discounted)
     outcomes = sorted({ret for ret, _ in ends}, reverse=True)
     return Solution(
         team_value=float(values[0][model.start]),
