@@ -1,7 +1,9 @@
-"""Copy the tables of ``results/paper/results.md`` into README.md, between its result markers.
+"""Copy the tables of ``results/paper/results.md`` into README.md, between its result
+markers, and the table of every config key (from the config's attribute docstrings) into
+docs/training.md, between its config markers.
 
-Run after ``relnet report results/paper``; ``tests/cli/test_results.py`` checks that the
-README's tables are the committed ones.
+Run after ``relnet report results/paper`` or a change to a config field;
+``tests/cli/test_results.py`` and ``tests/test_docs.py`` check that both are current.
 
     python scripts/readme_tables.py
 """
@@ -11,23 +13,30 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from relnet_marl.config import config_table
+
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def replace_between(path: Path, marker: str, block: str) -> None:
+    """Put ``block`` between ``<!-- marker:begin -->`` and ``<!-- marker:end -->`` in ``path``."""
+    text, count = re.subn(
+        rf"(<!-- {marker}:begin -->\n).*?(<!-- {marker}:end -->)",
+        lambda m: m.group(1) + block + "\n" + m.group(2),
+        path.read_text(),
+        flags=re.S,
+    )
+    if count != 1:
+        raise SystemExit(f"{path.name} has no <!-- {marker}:begin/end --> markers")
+    path.write_text(text)
 
 
 def main() -> None:
     md = (ROOT / "results" / "paper" / "results.md").read_text()
     end = md.index("## Not reported") if "## Not reported" in md else len(md)
     block = md[md.index("## Table I") : end].strip().replace("## Table", "### Table")
-    readme = ROOT / "README.md"
-    text, count = re.subn(
-        r"(<!-- results:begin -->\n).*?(<!-- results:end -->)",
-        lambda m: m.group(1) + block + "\n" + m.group(2),
-        readme.read_text(),
-        flags=re.S,
-    )
-    if count != 1:
-        raise SystemExit("README.md has no <!-- results:begin/end --> markers")
-    readme.write_text(text)
+    replace_between(ROOT / "README.md", "results", block)
+    replace_between(ROOT / "docs" / "training.md", "config", config_table())
 
 
 if __name__ == "__main__":

@@ -28,7 +28,7 @@ from urllib.parse import unquote
 
 import pytest
 
-from relnet_marl.config import ConfigError, TrainConfig
+from relnet_marl.config import ConfigError, TrainConfig, config_table
 from relnet_marl.experiments import EXPERIMENTS
 from tests.conftest import cli_parsers
 
@@ -445,3 +445,13 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
     for problem in expected:
         assert problem in found, found
     assert len(found.splitlines()) == len(expected), found
+
+
+def test_the_config_table_is_the_configs_own() -> None:
+    """docs/training.md's table of every config key is what ``config_table()`` makes
+    from the dataclasses' defaults and attribute docstrings: a field added, a default
+    changed or a docstring reworded without ``python scripts/readme_tables.py`` fails."""
+    text = (ROOT / "docs" / "training.md").read_text()
+    found = re.search(r"<!-- config:begin -->\n(.*?)\n<!-- config:end -->", text, re.S)
+    assert found, "docs/training.md has no <!-- config:begin/end --> markers"
+    assert found.group(1) == config_table(), "run python scripts/readme_tables.py"

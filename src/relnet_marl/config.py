@@ -513,6 +513,28 @@ def describe_keys(width: int = 88) -> str:
     return "\n".join(lines)
 
 
+def config_table() -> str:
+    """Every ``section.key`` as a Markdown table row (key, default, docstring): the
+    table of docs/training.md, written by ``scripts/readme_tables.py``."""
+    rows = ["| key | default | meaning |", "|---|---|---|"]
+    default = TrainConfig()
+    for section in _sections():
+        sub = getattr(default, section)
+        docs = field_docs(type(sub))
+        for f in dataclasses.fields(sub):
+            value = getattr(sub, f.name)
+            if value is None:
+                shown = "unset"
+            elif isinstance(value, tuple):
+                shown = f"`{','.join(map(str, value)) or '()'}`"
+            else:
+                shown = f"`{json.dumps(value) if isinstance(value, bool | dict) else value}`"
+            doc = re.sub(r"``(.+?)``", r"`\1`", " ".join(docs.get(f.name, "").split()))
+            doc = doc.replace("|", "\\|")
+            rows.append(f"| `{section}.{f.name}` | {shown} | {doc} |")
+    return "\n".join(rows)
+
+
 def first_difference(a: dict[str, Any], b: dict[str, Any]) -> str:
     """The first ``section.key`` whose value differs between two config dicts."""
     for section in sorted({*a, *b}):
