@@ -149,6 +149,7 @@ UNSET_FALLBACKS: dict[str, Any] = {
     "learner.lr": 1e-3,
     "learner.target_every": 200,
     "exploration.anneal_fraction": 0.3,
+    "exploration.eps_end": 0.05,
 }
 """What a measured setting left unset is where neither the env's registry entry nor the
 network says otherwise (the paper's settings); ``relnet_marl.envs.resolve_config`` fills
@@ -173,8 +174,10 @@ def with_fallbacks(config: Any, section: str, own: Mapping[str, Any] | None = No
 class ExplorationConfig:
     eps_start: float = 1.0
     """Epsilon of the epsilon-greedy behaviour policy at episode 0."""
-    eps_end: float = 0.05
-    """Epsilon after annealing (kept for the rest of training)."""
+    eps_end: float | None = None
+    """Epsilon after annealing (kept for the rest of training); unset: 0.05, except for
+    envs without a registry entry (0.2 there: on LBF's 8x8-2p-2f-coop, after the agents
+    have learnt to load one food, the second is a new problem, learnt only at this floor)."""
     anneal_fraction: float | None = None
     """Epsilon falls linearly over this fraction of the episode budget; unset: the env's
     measured schedule (0.3 unless its entry says otherwise: the first 400 episodes for
@@ -419,7 +422,10 @@ def _learning_checks(config: TrainConfig) -> list[tuple[bool, str]]:
             lrn.gamma is not None and 0.0 <= lrn.gamma <= 1.0,
             f"learner.gamma must be in [0, 1], got {lrn.gamma}",
         ),
-        (0.0 <= exp.eps_end <= 1.0 and 0.0 <= exp.eps_start <= 1.0, "epsilons must be in [0, 1]"),
+        (
+            exp.eps_end is not None and 0.0 <= exp.eps_end <= 1.0 and 0.0 <= exp.eps_start <= 1.0,
+            "epsilons must be in [0, 1]",
+        ),
         (
             exp.anneal_fraction is not None and 0.0 < exp.anneal_fraction <= 1.0,
             "exploration.anneal_fraction must be in (0, 1]",

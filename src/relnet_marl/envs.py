@@ -109,6 +109,7 @@ GENERIC = Tuned(
         "learner.target_every": 10,
         "learner.grad_steps": 20,
         "exploration.anneal_fraction": 0.6,
+        "exploration.eps_end": 0.2,
         "network.shared": True,
     },
     why="What an env without a registry entry (LBF, RWARE, MPE, your own) trains with,"

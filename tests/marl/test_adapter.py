@@ -17,8 +17,8 @@ from pettingzoo import ParallelEnv
 
 from relnet_marl.adapter import ParallelVecEnv, env_horizon
 from relnet_marl.cli import main
-from relnet_marl.config import TrainConfig
-from relnet_marl.envs import ENVS, EnvEntry, Tuned, lookup, make_core, make_vec_env
+from relnet_marl.config import UNSET_FALLBACKS, TrainConfig
+from relnet_marl.envs import ENVS, GENERIC, EnvEntry, Tuned, lookup, make_core, make_vec_env
 from relnet_marl.trainer import Trainer
 from relnet_marl.vec_env import EnvError
 from tests.conftest import interrupted_then_resumed
@@ -192,13 +192,10 @@ def test_bad_env_arguments_are_one_line(capsys, tmp_path, argv, message) -> None
     assert not (tmp_path / "r").exists()
 
 
-PAPER_SETTINGS = {
-    "learner.gamma": 0.99,
-    "learner.double_q": "false",
-    "learner.reward_scale": "false",
-    "learner.grad_steps": 10,
-    "exploration.anneal_fraction": 0.3,
-    "network.shared": "false",
+PAPER_SETTINGS = {  # what the generic settings replace, at the paper's values (Switch's)
+    key: str(UNSET_FALLBACKS[key]).lower()
+    for key in GENERIC.settings
+    if key in UNSET_FALLBACKS and key != "learner.target_every"
 }
 NATIVE_VS_ADAPTER = [
     (
