@@ -42,6 +42,10 @@ from third_party import Bench, Method, _pm, compare, random_returns, train, trai
 ROOT = Path(__file__).resolve().parent.parent
 
 
+HOW_RUN = ("run.workers=",)
+"""Overrides that change how a run is run, not what it computes: not shown as settings."""
+
+
 @dataclass(frozen=True)
 class Task:
     """A benchmark task, its budget here, and the EPyMARL paper's figures for it."""
@@ -231,7 +235,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 "episodes": trainer.episodes,
                 "seeds": seeds,
                 "paper": task.paper.get(algo),
-                "overrides": list(args.set),
+                "overrides": [o for o in args.set if not o.startswith(HOW_RUN)],
                 "train_wall_s": round(wall, 1),
                 **compare(trained_ESA, random_ESA, trainer.agents),
                 **curve_metrics(run_dir, trainer.agents),
