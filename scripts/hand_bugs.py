@@ -285,6 +285,20 @@ BUGS: list[tuple] = [
         'return fields | {f"next_{name}": at_offset(episode[name], steps_XT - 1) for name in seen}',
         ["tests/marl/test_n_step.py", "tests/marl/test_sequence_loss.py"],
     ),
+    (
+        "every member of a population with per-seed graphs valued by the first's graph",
+        "relnet_marl/aggregators.py",
+        "        rows = [agg(reward_SBA[s : s + 1]) for s, agg in enumerate(self.per_seed)]",
+        "        rows = [self.per_seed[0](reward_SBA[s : s + 1]) for s in range(len(self.per_seed))]",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
+    (
+        "a per-seed graph looked up by the member's position instead of its seed",
+        "relnet_marl/trainer.py",
+        "            [self.seed_graphs.get(seed, self.graph) for seed in self.seeds],",
+        "            [self.seed_graphs.get(s, self.graph) for s in range(len(self.seeds))],",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
 ]
 
 

@@ -12,8 +12,10 @@ group ``relnet_marl.aggregators``).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from typing import Protocol
 
+import numpy as np
 import torch
 
 from relnet_marl.graphs import RelationalGraph
@@ -51,3 +53,27 @@ class SumAggregator:
     def __call__(self, reward_SBA: torch.Tensor) -> torch.Tensor:
         assert reward_SBA.shape[-1] == self.n_agents, (reward_SBA.shape, self.n_agents)
         return reward_SBA
+
+
+class SeedwiseAggregator:
+    """Each seed's own aggregator on its own rows, for a population whose members carry
+    different graphs (``reward.seed_graphs``): seed s's rewards go through exactly the
+    computation a population of seed s alone would make."""
+
+    def __init__(self, per_seed: Sequence[Aggregator]) -> None:
+        self.per_seed = list(per_seed)
+
+    def __call__(self, reward_SBA: torch.Tensor) -> torch.Tensor:
+        assert reward_SBA.shape[0] == len(self.per_seed), (reward_SBA.shape, len(self.per_seed))
+        rows = [agg(reward_SBA[s : s + 1]) for s, agg in enumerate(self.per_seed)]
+        return torch.cat(rows)
+
+
+def population_aggregator(
+    make: Callable[[RelationalGraph], Aggregator], graphs_S: Sequence[RelationalGraph]
+) -> Aggregator:
+    """The population's aggregator from each seed's graph: one aggregator when they all
+    share a graph, else one per seed (``SeedwiseAggregator``)."""
+    if all(np.array_equal(g.matrix(), graphs_S[0].matrix()) for g in graphs_S):
+        return make(graphs_S[0])
+    return SeedwiseAggregator([make(g) for g in graphs_S])

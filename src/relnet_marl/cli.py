@@ -381,7 +381,9 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     )
     sweep.add_argument("--gamma", type=float, help="default: the world's trained gamma")
     sweep.add_argument("--out", help="write sweep.json, sweep.csv and sweep.png here")
-    _add_training_check(sweep, "--train", "train every point (--out/points/K), count its seeds")
+    _add_training_check(
+        sweep, "--train", "train every point (one population, --out/population), count its seeds"
+    )
 
 
 def _add_training_check(parser: argparse.ArgumentParser, flag: str, text: str) -> None:
@@ -565,7 +567,11 @@ def _cmd_train(args: argparse.Namespace) -> None:
     print(
         f"training {trainer.config.mixer.name} on {trainer.config.env.name} with graph "
         f"{trainer.graph.name!r} (weights {trainer.graph.weights().tolist()}), "
-        f"seeds {trainer.seeds}, {state} -> {args.out}",
+        + "".join(
+            f"seed {seed} {g.name!r} (weights {g.weights().tolist()}), "
+            for seed, g in trainer.seed_graphs.items()
+        )
+        + f"seeds {trainer.seeds}, {state} -> {args.out}",
         file=sys.stderr,
     )
     summary = run.train(progress=not args.no_progress)

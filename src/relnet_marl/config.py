@@ -64,6 +64,15 @@ class RewardConfig:
     graph: str | None = None
     """Relational network: a registered name (``a`` ... ``i``) or a JSON/YAML file;
     unset means self-loops of weight 1 on the env's agents (= VDN)."""
+    seed_graphs: dict[str, Any] = field(default_factory=dict)
+    """Graphs of single seeds, in place of ``reward.graph`` for them: seed (as text) to a
+    registered name, a JSON/YAML file or a graph itself (``{agents, edges}``);
+    ``--set reward.seed_graphs.3=b`` sets one. One
+    population whose members carry different weights, trained in one batched
+    computation (``relnet sweep --train`` trains every point so); each seed's numbers are
+    those of a run of that seed with its graph alone. The resolved config (and
+    ``config.json``) holds every graph itself, so a file changed later cannot change a
+    resumed run."""
 
 
 @dataclass
@@ -262,7 +271,8 @@ class TrainConfig:
 
     def set(self, key: str, value: object) -> None:
         """Set the field ``section.name`` from a value or from command-line text;
-        ``env.kwargs.NAME`` sets one env keyword argument (text read as a YAML scalar)."""
+        ``env.kwargs.NAME`` sets one env keyword argument (text read as a YAML scalar),
+        ``reward.seed_graphs.SEED`` one seed's graph (a name, a file or a graph)."""
         if key.removeprefix("env.") in _LEGACY_ENV_KEYS:  # relnet 0.1's env.n_agents etc.
             key = f"env.kwargs.{key.removeprefix('env.')}"
         if key.startswith("env.kwargs."):
@@ -270,6 +280,12 @@ class TrainConfig:
             if not name.isidentifier():
                 raise ConfigError(f"{key}: {name!r} is not a keyword argument name")
             self.env.kwargs[name] = yaml_scalar(value) if isinstance(value, str) else value
+            return
+        if key.startswith("reward.seed_graphs."):
+            seed = key.removeprefix("reward.seed_graphs.")
+            if not seed.isdigit():
+                raise ConfigError(f"{key}: {seed!r} is not a seed (a non-negative integer)")
+            self.reward.seed_graphs[str(int(seed))] = value
             return
         section, _, name = key.partition(".")
         target = getattr(self, section, None) if section in _sections() else None
@@ -390,6 +406,10 @@ def _run_checks(config: TrainConfig) -> list[tuple[bool, str]]:
         (
             rep.capacity > 0 and rep.batch_size > 0,
             "replay.capacity and replay.batch_size must be positive",
+        ),
+        (
+            not (stray := sorted(set(config.reward.seed_graphs) - {str(s) for s in run.seeds})),
+            f"reward.seed_graphs names seeds not in run.seeds: {', '.join(stray)}",
         ),
     ]
 

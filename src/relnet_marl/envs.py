@@ -34,6 +34,7 @@ from relnet_envs.resource_grid.env import ResourceGridEnv
 from relnet_envs.switch.env import SwitchEnv
 from relnet_marl.adapter import ParallelVecEnv
 from relnet_marl.config import UNSET_FALLBACKS, ResolvedConfig, first_line
+from relnet_marl.graphs import resolve_graph
 from relnet_marl.networks import NETWORKS
 from relnet_marl.registry import Registry
 from relnet_marl.vec_env import CoreVecEnv, EnvError, VecEnv
@@ -312,6 +313,10 @@ def resolve_config(config: TrainConfig) -> ResolvedConfig:
         resolved.run.episodes = entry.budget(resolved.env.kwargs)
     if resolved.run.test_episodes is None:
         resolved.run.test_episodes = entry.test_episodes
+    resolved.reward.seed_graphs = {
+        seed: spec if isinstance(spec, Mapping) else resolve_graph(spec).to_dict()
+        for seed, spec in resolved.reward.seed_graphs.items()
+    }
     measured = entry.settings(resolved.env.kwargs, resolved.run.episodes)
     network = getattr(NETWORKS.get(resolved.network.kind), "defaults", {})
     for key, value in {**UNSET_FALLBACKS, **network, **measured}.items():

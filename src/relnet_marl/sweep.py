@@ -12,10 +12,11 @@ Weights are given per agent: ``red=0:2:21`` sweeps red's weight over 21 evenly s
 values from 0 to 2 (both ends included), ``blue=1.5`` fixes blue's; an agent not named
 keeps its weight from ``--graph`` (default: 1, VDN's). One or two agents may be swept.
 
-With ``--train`` every point is also trained (a preset's config with a graph carrying the
-point's weights, one run directory per point, resumed where it stopped, split over
-workers or a Ray cluster), and each point records how many seeds end at the solver's
-optimum there: the map of where a weighting holds, with the evidence of training.
+With ``--train`` every point is also trained: one population of the preset's config in
+which each point's seeds carry a graph of its weights (``reward.seed_graphs``), resumed
+where it stopped, split over workers or a Ray cluster; each point records how many of its
+seeds end at the solver's optimum there: the map of where a weighting holds, with the
+evidence of training.
 """
 
 from __future__ import annotations
@@ -147,12 +148,25 @@ def sweep(model: JointModel, points: Sequence[Mapping[str, float]], gamma: float
 
 
 def at_optimum(
-    summary: Mapping[str, Any], outcomes: Sequence[Mapping[str, float]], agents: Sequence[str]
+    summary: Mapping[str, Any],
+    outcomes: Sequence[Mapping[str, float]],
+    agents: Sequence[str],
+    seeds: Sequence[int] | None = None,
 ) -> dict[str, Any]:
-    """Which seeds of a trained run end at one of the solver's optimal outcomes."""
-    finals = {a: summary["final"][a]["per_seed"] for a in agents}
+    """Which seeds of a trained run (default all; else these, in this order) end at one
+    of the solver's optimal outcomes."""
+    rows = [summary["seeds"].index(seed) for seed in (summary["seeds"] if seeds is None else seeds)]
+    finals = {a: [summary["final"][a]["per_seed"][i] for i in rows] for a in agents}
     holds = is_one_of(finals, outcomes).tolist()
     return {"seeds": len(holds), "at_optimum": sum(holds), "per_seed": holds}
+
+
+def member_seeds(seeds: Sequence[int], n_points: int) -> list[list[int]]:
+    """Each point's seeds in the sweep's one population: point k's are the config's seeds
+    shifted by ``k * (max(seeds) + 1)``, so no two points share a seed (and point 0's
+    are the config's own)."""
+    stride = max(seeds) + 1
+    return [[k * stride + s for s in seeds] for k in range(n_points)]
 
 
 def train_points(
@@ -161,22 +175,29 @@ def train_points(
     out_dir: Path,
     train: Callable[[TrainConfig, Path], Mapping[str, Any]],
 ) -> None:
-    """Train ``base`` at every point, each with a graph of that point's weights, into
-    ``out_dir/points/K`` (a finished point is kept, a partial one resumed by ``train``),
-    and record at each point how many seeds end at the solver's optimum there."""
+    """Train every point in one population, ``out_dir/population``: each point's seeds
+    (``member_seeds``) carry a graph of its weights (``reward.seed_graphs``), so the
+    points train in one batched computation, split over workers or a Ray cluster like any
+    population, each member's numbers those of its seed and graph alone. A finished
+    population is kept, a partial one resumed by ``train``. Each point records how many of
+    its seeds end at the solver's optimum there; ``out_dir/graphs/pointK.json`` is its
+    graph, for ``--graph``."""
     agents = result["agents"]
     graphs = [  # all of them first: a weight no graph can carry is refused before training
         graph_with_weights(agents, [row["weights"][a] for a in agents], f"point {k}")
         for k, row in enumerate(result["points"])
     ]
     (out_dir / "graphs").mkdir(parents=True, exist_ok=True)
-    for k, (row, graph) in enumerate(zip(result["points"], graphs, strict=True)):
-        path = out_dir / "graphs" / f"point{k}.json"
-        write_atomic(path, json_bytes(graph.to_dict()))
-        config = copy.deepcopy(base)
-        config.reward.graph = str(path)
-        summary = train(config, out_dir / "points" / str(k))
-        row["trained"] = at_optimum(summary, row["outcomes"], agents)
+    members = member_seeds(base.run.seeds, len(graphs))
+    config = copy.deepcopy(base)
+    config.run.seeds = tuple(seed for seeds in members for seed in seeds)
+    config.reward.seed_graphs = {}
+    for k, (seeds, graph) in enumerate(zip(members, graphs, strict=True)):
+        write_atomic(out_dir / "graphs" / f"point{k}.json", json_bytes(graph.to_dict()))
+        config.reward.seed_graphs |= {str(seed): graph.to_dict() for seed in seeds}
+    summary = train(config, out_dir / "population")
+    for row, seeds in zip(result["points"], members, strict=True):
+        row["trained"] = at_optimum(summary, row["outcomes"], agents, seeds) | {"seed_ids": seeds}
 
 
 def _label(region: Mapping[str, Any]) -> str:

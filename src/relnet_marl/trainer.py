@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from relnet_marl import numerics
-from relnet_marl.aggregators import AGGREGATORS
+from relnet_marl.aggregators import AGGREGATORS, population_aggregator
 from relnet_marl.config import (
     ConfigError,
     ResolvedConfig,
@@ -107,6 +107,12 @@ class Trainer:
         if graph is None:
             graph = graph_for(config.reward.graph, self.agents)
         self.graph = graph.for_agents(self.agents)
+        self.seed_graphs = {
+            int(seed): RelationalGraph.from_dict(data, f"reward.seed_graphs[{seed}]").for_agents(
+                self.agents
+            )
+            for seed, data in config.reward.seed_graphs.items()
+        }
         self.schedule = Schedule.of(config, self.agents)
         self.episodes = self.schedule.episodes
 
@@ -115,7 +121,10 @@ class Trainer:
         net_spec = NetworkSpec(A, env.obs_dim, env.n_actions, config.network, init)
         net = NETWORKS.get(config.network.kind)(net_spec)
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, env.state_dim, config.mixer, init))
-        aggregator = AGGREGATORS.get(config.reward.aggregator)(self.graph)
+        aggregator = population_aggregator(
+            AGGREGATORS.get(config.reward.aggregator),
+            [self.seed_graphs.get(seed, self.graph) for seed in self.seeds],
+        )
         self.learner = Learner(net, mixer, aggregator, config.learner)
         self.collector = Collector(env, net, S)
         self.replay = self.learner.scheme.replay(self.collector.buffers, S, config.replay.capacity)
@@ -216,7 +225,14 @@ class Trainer:
                 if self.schedule.checkpoints_after(self.episode):
                     log.checkpoint(self.state_dict())
         bar.close()
-        summary = summarise(self.config, self.graph, self.episode, self.test_episode(), self.failed)
+        summary = summarise(
+            self.config,
+            self.graph,
+            self.episode,
+            self.test_episode(),
+            self.failed,
+            self.seed_graphs,
+        )
         if log is not None:
             log.finish(summary)
         return summary

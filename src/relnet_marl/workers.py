@@ -260,6 +260,9 @@ def train_split(
     for k, seeds in enumerate(split_seeds(config.run.seeds, workers)):
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds = seeds
+        part.reward.seed_graphs = {
+            k: v for k, v in config.reward.seed_graphs.items() if int(k) in seeds
+        }
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job
         part_dir = run.part(k).path

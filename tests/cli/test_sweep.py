@@ -81,30 +81,44 @@ def test_bad_weights_are_one_line_and_status_2(weights, message, capsys) -> None
 def test_a_trained_sweep_counts_each_points_seeds_and_keeps_finished_points(
     tmp_path, capsys
 ) -> None:
-    """Every point is a run of the preset with a graph of its weights; its share is its
-    own summary's seeds at that point's optimum; run again, nothing is retrained."""
+    """Every point is trained in one population, its seeds carrying a graph of its
+    weights; its share is its own seeds' finals at that point's optimum; run again,
+    nothing is retrained."""
     out = tmp_path / "s"
     argv = ["sweep", "--env", "switch", "--n-agents", "2", "--weight", "red=0.5:2:3"]
     argv += ["--train", "--seeds", "2", "--episodes", "40", "--out", str(out)]
     assert main(argv) == 0
     capsys.readouterr()
     result = json.loads((out / "sweep.json").read_text())
+    config = json.loads((out / "population" / "config.json").read_text())
+    summary = json.loads((out / "population" / "summary.json").read_text())
+    assert config["run"]["seeds"] == summary["seeds"] == [0, 1, 2, 3, 4, 5]
     for k, row in enumerate(result["points"]):
         graph = json.loads((out / "graphs" / f"point{k}.json").read_text())
         weights = {a: sum(w for _, dst, w in graph["edges"] if dst == a) for a in AGENTS}
         assert weights == pytest.approx(row["weights"])
-        config = json.loads((out / "points" / str(k) / "config.json").read_text())
-        assert config["reward"]["graph"] == str(out / "graphs" / f"point{k}.json")
-        summary = json.loads((out / "points" / str(k) / "summary.json").read_text())
-        finals = zip(*(summary["final"][a]["per_seed"] for a in AGENTS), strict=True)
+        seeds = [2 * k, 2 * k + 1]
+        assert row["trained"]["seed_ids"] == seeds
+        for seed in seeds:
+            assert config["reward"]["seed_graphs"][str(seed)] == graph
+            assert summary["seed_weights"][str(seed)] == pytest.approx(row["weights"])
+        finals = zip(
+            *(summary["final"][a]["per_seed"][2 * k : 2 * k + 2] for a in AGENTS), strict=True
+        )
         optima = [tuple(o[a] for a in AGENTS) for o in row["outcomes"]]
         expected = [tuple(f) in optima for f in finals]
-        assert row["trained"] == {"seeds": 2, "at_optimum": sum(expected), "per_seed": expected}
+        assert row["trained"] == {
+            "seeds": 2,
+            "at_optimum": sum(expected),
+            "per_seed": expected,
+            "seed_ids": seeds,
+        }
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert [int(r["trained_at_optimum"]) for r in rows] == [
         p["trained"]["at_optimum"] for p in result["points"]
     ]
-    metrics = {p: p.read_bytes() for p in out.glob("points/*/metrics_seed*.csv")}
+    metrics = {p: p.read_bytes() for p in out.glob("population/metrics_seed*.csv")}
+    assert len(metrics) == 6
     stamps = {p: p.stat().st_mtime_ns for p in metrics}
     assert main(argv) == 0
     again = json.loads((out / "sweep.json").read_text())
@@ -121,4 +135,4 @@ def test_a_trained_sweep_refuses_what_it_cannot_train_in_one_line(tmp_path, caps
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "red's weight 3 is not a relational graph's" in err
-    assert not (out / "points").exists()
+    assert not (out / "population").exists()

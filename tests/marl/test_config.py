@@ -29,6 +29,9 @@ EXPLICIT = {  # every key but run.workers: a value other than its default, falsy
     "env.max_steps": 7,
     "reward.aggregator": "sum",
     "reward.graph": "e",
+    "reward.seed_graphs": {
+        "5": {"agents": ["red", "blue", "green"], "edges": [["red", "red", 0.5]]}
+    },
     "mixer.name": "qmix",
     "mixer.embed_dim": 8,
     "mixer.hypernet_dim": 16,

@@ -38,18 +38,22 @@ def summarise(
     episodes: int,
     test_SA: np.ndarray,
     failed: Mapping[int, str],
+    seed_graphs: Mapping[int, RelationalGraph] | None = None,
 ) -> dict[str, Any]:
     """The summary of a population (``config.run.seeds``) from its final greedy test
-    returns ``(S, A)`` over the graph's agents, after ``episodes`` episodes."""
+    returns ``(S, A)`` over the graph's agents, after ``episodes`` episodes; seeds with
+    graphs of their own (``seed_graphs``) have their weights listed."""
     agents, seeds = graph.agents, list(config.run.seeds)
     assert test_SA.shape == (len(seeds), len(agents)), test_SA.shape
     rows = [[None] * len(agents) if seed in failed else test_SA[s] for s, seed in enumerate(seeds)]
+    own = {"seed_weights": _seed_weights(seed_graphs, seeds, agents)} if seed_graphs else {}
     return {
         "env": config.env.name,
         "env_kwargs": config.env.kwargs,
         "n_agents": len(agents),
         "graph": graph.name,
         "weights": dict(zip(agents, graph.weights().tolist(), strict=True)),
+        **own,
         "mixer": config.mixer.name,
         "aggregator": config.reward.aggregator,
         "seeds": seeds,
@@ -61,10 +65,27 @@ def summarise(
     }
 
 
+def _seed_weights(
+    seed_graphs: Mapping[int, RelationalGraph], seeds: Sequence[int], agents: Sequence[str]
+) -> dict[str, dict[str, float]]:
+    """Each seed's reward weights ``c``, for the seeds (in order) that have a graph."""
+    return {
+        str(seed): dict(zip(agents, seed_graphs[seed].weights().tolist(), strict=True))
+        for seed in seeds
+        if seed in seed_graphs
+    }
+
+
 def merge(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """One summary for the whole population from its groups' (in seed order): byte for
     byte what one process training every seed writes."""
-    merged = dict(summaries[0])
+    own = {k: v for s in summaries for k, v in s.get("seed_weights", {}).items()}
+    merged: dict[str, Any] = {}
+    for key, value in summaries[0].items():
+        if key != "seed_weights":
+            merged[key] = value
+        if key == "weights" and own:  # where one process puts it
+            merged["seed_weights"] = own
     merged["seeds"] = [seed for s in summaries for seed in s["seeds"]]
     merged["failed"] = _failed({k: v for s in summaries for k, v in s["failed"].items()})
     agents = list(summaries[0]["final"])

@@ -1,0 +1,83 @@
+"""Per-seed graphs (``reward.seed_graphs``): one population whose members carry different
+reward weights. Each member's numbers are those of a run of its seed with its graph alone,
+whatever else shares the population and however the population is split over workers."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from relnet_marl.cli import main
+from relnet_marl.graphs import graph_with_weights
+
+BASE = ["--env", "switch", "--episodes", "80", "--no-progress", "--workers", "1"]
+BASE += ["--set", "network.hidden=32,32", "--set", "run.test_every=20"]
+
+
+@pytest.fixture(scope="module")
+def weights_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("graph") / "half_blue.json"
+    graph = graph_with_weights(("red", "blue"), (1.0, 0.5), "half blue")
+    path.write_text(json.dumps(graph.to_dict()))
+    return path
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory, weights_file: Path) -> Path:
+    """Seeds 0, 3, 11: seed 0 on the base graph (b), 3 on graph c, 11 on a file's weights."""
+    out = tmp_path_factory.mktemp("mixed") / "run"
+    seeds = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.3=c"]
+    seeds += ["--set", f"reward.seed_graphs.11={weights_file}"]
+    assert main(["train", *BASE, *seeds, "--out", str(out)]) == 0
+    return out
+
+
+def _alone(tmp_path: Path, seed: int, graph: str) -> bytes:
+    out = tmp_path / f"alone{seed}-{Path(graph).stem}"
+    args = ["--set", f"run.seeds={seed}", "--graph", graph, "--out", str(out)]
+    assert main(["train", *BASE, *args]) == 0
+    return (out / f"metrics_seed{seed}.csv").read_bytes()
+
+
+def test_each_member_has_the_bytes_of_its_seed_and_graph_alone(
+    mixed: Path, weights_file: Path, tmp_path: Path
+) -> None:
+    for seed, graph in [(0, "b"), (3, "c"), (11, str(weights_file))]:
+        assert (mixed / f"metrics_seed{seed}.csv").read_bytes() == _alone(tmp_path, seed, graph)
+    # the graph mattered: seed 3 on the base graph learns something else
+    assert (mixed / "metrics_seed3.csv").read_bytes() != _alone(tmp_path, 3, "b")
+
+
+def test_the_summary_and_config_record_every_members_graph(mixed: Path, weights_file: Path) -> None:
+    summary = json.loads((mixed / "summary.json").read_text())
+    assert summary["weights"] == {"red": 1.0, "blue": 2.0}  # graph b
+    assert summary["seed_weights"] == {
+        "3": {"red": 2.0, "blue": 1.0},
+        "11": {"red": 1.0, "blue": 0.5},
+    }
+    config = json.loads((mixed / "config.json").read_text())
+    assert config["reward"]["seed_graphs"]["11"] == json.loads(weights_file.read_text())
+    assert config["reward"]["seed_graphs"]["3"]["name"] == "c"
+
+
+def test_a_split_population_writes_the_bytes_of_one_process(
+    mixed: Path, weights_file: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "split"
+    seeds = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.3=c"]
+    seeds += ["--set", f"reward.seed_graphs.11={weights_file}"]
+    args = [a if a != "1" or i != BASE.index("--workers") + 1 else "3" for i, a in enumerate(BASE)]
+    assert main(["train", *args, *seeds, "--out", str(out)]) == 0
+    for name in ["summary.json", "metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]:
+        assert (out / name).read_bytes() == (mixed / name).read_bytes(), name
+
+
+def test_a_graph_for_a_seed_not_in_the_population_is_refused(tmp_path: Path, capsys) -> None:
+    args = ["--seeds", "0,1", "--set", "reward.seed_graphs.2=c", "--out", str(tmp_path / "r")]
+    assert main(["train", *BASE, *args]) == 2
+    err = capsys.readouterr().err
+    assert "reward.seed_graphs names seeds not in run.seeds: 2" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "r").exists()
