@@ -46,8 +46,8 @@ from typing import Any
 import numpy as np
 
 from relnet_marl.adapter import ParallelVecEnv
-from relnet_marl.config import ConfigError, EnvConfig, TrainConfig
-from relnet_marl.envs import make_env, resolve_config
+from relnet_marl.config import UNSET_FALLBACKS, ConfigError, EnvConfig, TrainConfig
+from relnet_marl.envs import GENERIC, make_env, resolve_config
 from relnet_marl.run.session import load_trainer, open_or_resume
 from relnet_marl.stats import mean_ci95
 
@@ -76,18 +76,11 @@ class Bench:
     methods: tuple[Method, ...] = (Method("vdn"),)
 
 
-PAPER_SETTINGS: dict[str, Any] = {
-    "learner.gamma": 0.99,
-    "learner.double_q": False,
-    "learner.reward_scale": False,
-    "learner.target_every": 200,
-    "learner.grad_steps": 10,
-    "exploration.anneal_fraction": 0.3,
-    "network.shared": False,
-}
+PAPER_SETTINGS: dict[str, Any] = {key: UNSET_FALLBACKS[key] for key in GENERIC.settings}
 """The paper's settings, relnet's defaults for every env when results/third_party was
 made (since then an env without a registry entry trains with ``envs.GENERIC``;
-benchmarks/standard.py measures those): pinned so that this benchmark reproduces it."""
+benchmarks/standard.py measures those): every generic setting pinned back to the paper's
+value, so that this benchmark reproduces it whatever the generic defaults become."""
 
 BENCHES: dict[str, Bench] = {
     "simple_spread": Bench(
