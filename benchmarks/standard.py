@@ -128,7 +128,11 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
     for run in runs:
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
-        label = f"{run['algo'].upper()}, {run['episodes']} episodes ({len(run['seeds'])} seeds)"
+        floor = next((o for o in run["overrides"] if o.startswith("exploration.eps_end=")), "")
+        floor = f", floor {floor.partition('=')[2]}" if floor else ""
+        label = (
+            f"{run['algo'].upper()}, {run['episodes']} episodes ({len(run['seeds'])} seeds{floor})"
+        )
         (line,) = ax.plot(c["episode"], mean, label=label)
         if "per_seed" in c:  # each seed thin: with few seeds a 95% band says little
             for curve in c["per_seed"]:
