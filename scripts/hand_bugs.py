@@ -289,7 +289,8 @@ BUGS: list[tuple] = [
         "every member of a population with per-seed graphs valued by the first's graph",
         "relnet_marl/aggregators.py",
         "        rows = [agg(reward_SBA[s : s + 1]) for s, agg in enumerate(self.per_seed)]",
-        "        rows = [self.per_seed[0](reward_SBA[s : s + 1]) for s in range(len(self.per_seed))]",
+        "        rows = [self.per_seed[0](reward_SBA[s : s + 1])"
+        " for s in range(len(self.per_seed))]",
         ["tests/marl/test_seed_graphs.py"],
     ),
     (
