@@ -33,7 +33,7 @@ from relnet_envs.gymma import GymmaParallelEnv, is_gymma_id
 from relnet_envs.resource_grid.env import ResourceGridEnv
 from relnet_envs.switch.env import SwitchEnv
 from relnet_marl.adapter import ParallelVecEnv
-from relnet_marl.config import UNSET_FALLBACKS, ResolvedConfig, first_line
+from relnet_marl.config import UNSET_FALLBACKS, ConfigError, ResolvedConfig, first_line
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.networks import NETWORKS
 from relnet_marl.registry import Registry
@@ -313,6 +313,11 @@ def resolve_config(config: TrainConfig) -> ResolvedConfig:
         resolved.run.episodes = entry.budget(resolved.env.kwargs)
     if resolved.run.test_episodes is None:
         resolved.run.test_episodes = entry.test_episodes
+    for seed, spec in resolved.reward.seed_graphs.items():
+        if not isinstance(spec, Mapping | str):
+            raise ConfigError(
+                f"reward.seed_graphs.{seed}: expected a graph name, a file or a graph, got {spec!r}"
+            )
     resolved.reward.seed_graphs = {
         seed: spec if isinstance(spec, Mapping) else resolve_graph(spec).to_dict()
         for seed, spec in resolved.reward.seed_graphs.items()

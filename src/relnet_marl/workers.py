@@ -261,7 +261,7 @@ def train_split(
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds = seeds
         part.reward.seed_graphs = {
-            k: v for k, v in config.reward.seed_graphs.items() if int(k) in seeds
+            seed: graph for seed, graph in config.reward.seed_graphs.items() if int(seed) in seeds
         }
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job

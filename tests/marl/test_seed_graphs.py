@@ -10,6 +10,8 @@ from pathlib import Path
 import pytest
 
 from relnet_marl.cli import main
+from relnet_marl.config import ConfigError, TrainConfig
+from relnet_marl.envs import resolve_config
 from relnet_marl.graphs import graph_with_weights
 
 BASE = ["--env", "switch", "--episodes", "80", "--no-progress", "--workers", "1"]
@@ -81,3 +83,11 @@ def test_a_graph_for_a_seed_not_in_the_population_is_refused(tmp_path: Path, cap
     assert "reward.seed_graphs names seeds not in run.seeds: 2" in err
     assert len(err.strip().splitlines()) == 1
     assert not (tmp_path / "r").exists()
+
+
+def test_a_seed_graph_that_is_no_graph_is_refused_by_name() -> None:
+    config = TrainConfig()
+    config.run.seeds = (0, 1)
+    config.reward.seed_graphs = {"1": 5}
+    with pytest.raises(ConfigError, match=r"reward\.seed_graphs\.1: expected a graph name"):
+        resolve_config(config)
