@@ -17,7 +17,7 @@ import re
 import textwrap
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -516,26 +516,31 @@ def plain_text(doc: str) -> str:
     return _EMPHASIS.sub(r"\1", text)
 
 
-def describe_keys(width: int = 88) -> str:
-    """Every ``section.key``, its default and its docstring (as plain text, wrapped to
-    ``width`` columns): the help for ``--set``."""
-    lines = []
+def _documented_keys() -> Iterator[tuple[str, Any, str]]:
+    """Every ``section.key`` with its default and its attribute docstring, in order."""
     default = TrainConfig()
     for section in _sections():
         sub = getattr(default, section)
         docs = field_docs(type(sub))
         for f in dataclasses.fields(sub):
-            value = getattr(sub, f.name)
-            shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
-            shown = "(unset)" if value is None else shown
-            doc = textwrap.fill(
-                plain_text(docs.get(f.name, "")),
-                width,
-                initial_indent=" " * 6,
-                subsequent_indent=" " * 6,
-                break_on_hyphens=False,
-            )
-            lines.append(f"  {section}.{f.name} = {shown}\n{doc}")
+            yield f"{section}.{f.name}", getattr(sub, f.name), docs.get(f.name, "")
+
+
+def describe_keys(width: int = 88) -> str:
+    """Every ``section.key``, its default and its docstring (as plain text, wrapped to
+    ``width`` columns): the help for ``--set``."""
+    lines = []
+    for key, value, text in _documented_keys():
+        shown = ",".join(map(str, value)) if isinstance(value, tuple) else value
+        shown = "(unset)" if value is None else shown
+        doc = textwrap.fill(
+            plain_text(text),
+            width,
+            initial_indent=" " * 6,
+            subsequent_indent=" " * 6,
+            break_on_hyphens=False,
+        )
+        lines.append(f"  {key} = {shown}\n{doc}")
     return "\n".join(lines)
 
 
@@ -543,21 +548,15 @@ def config_table() -> str:
     """Every ``section.key`` as a Markdown table row (key, default, docstring): the
     table of docs/training.md, written by ``scripts/readme_tables.py``."""
     rows = ["| key | default | meaning |", "|---|---|---|"]
-    default = TrainConfig()
-    for section in _sections():
-        sub = getattr(default, section)
-        docs = field_docs(type(sub))
-        for f in dataclasses.fields(sub):
-            value = getattr(sub, f.name)
-            if value is None:
-                shown = "unset"
-            elif isinstance(value, tuple):
-                shown = f"`{','.join(map(str, value)) or '()'}`"
-            else:
-                shown = f"`{json.dumps(value) if isinstance(value, bool | dict) else value}`"
-            doc = re.sub(r"``(.+?)``", r"`\1`", " ".join(docs.get(f.name, "").split()))
-            doc = doc.replace("|", "\\|")
-            rows.append(f"| `{section}.{f.name}` | {shown} | {doc} |")
+    for key, value, text in _documented_keys():
+        if value is None:
+            shown = "unset"
+        elif isinstance(value, tuple):
+            shown = f"`{','.join(map(str, value)) or '()'}`"
+        else:
+            shown = f"`{json.dumps(value) if isinstance(value, bool | dict) else value}`"
+        doc = re.sub(r"``(.+?)``", r"`\1`", " ".join(text.split())).replace("|", "\\|")
+        rows.append(f"| `{key}` | {shown} | {doc} |")
     return "\n".join(rows)
 
 
