@@ -296,6 +296,17 @@ def make_vec_env(config: EnvConfig, n_copies: int) -> VecEnv:
     )
 
 
+def _graph_data(seed: str, spec: object) -> Mapping[str, Any]:
+    """A ``reward.seed_graphs`` entry as the graph itself (a name or a file read now)."""
+    if isinstance(spec, Mapping):
+        return spec
+    if not isinstance(spec, str):
+        raise ConfigError(
+            f"reward.seed_graphs.{seed}: expected a graph name, a file or a graph, got {spec!r}"
+        )
+    return resolve_graph(spec).to_dict()
+
+
 def resolve_config(config: TrainConfig) -> ResolvedConfig:
     """A copy with every setting left unset filled in: from the env's registry entry (its
     keyword arguments, budget, measured settings), the network's defaults, then the
@@ -313,14 +324,8 @@ def resolve_config(config: TrainConfig) -> ResolvedConfig:
         resolved.run.episodes = entry.budget(resolved.env.kwargs)
     if resolved.run.test_episodes is None:
         resolved.run.test_episodes = entry.test_episodes
-    for seed, spec in resolved.reward.seed_graphs.items():
-        if not isinstance(spec, Mapping | str):
-            raise ConfigError(
-                f"reward.seed_graphs.{seed}: expected a graph name, a file or a graph, got {spec!r}"
-            )
     resolved.reward.seed_graphs = {
-        seed: spec if isinstance(spec, Mapping) else resolve_graph(spec).to_dict()
-        for seed, spec in resolved.reward.seed_graphs.items()
+        seed: _graph_data(seed, spec) for seed, spec in resolved.reward.seed_graphs.items()
     }
     measured = entry.settings(resolved.env.kwargs, resolved.run.episodes)
     network = getattr(NETWORKS.get(resolved.network.kind), "defaults", {})
