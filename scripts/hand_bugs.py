@@ -158,8 +158,8 @@ BUGS: list[tuple] = [
     (
         "Ray tasks started without the portable variables",
         "relnet_marl/workers.py",
-        'runtime_env={"env_vars": env} if env else None,',
-        "runtime_env=None,",
+        '{"env_vars": {**(env or {}), **WORKER_ENV}},',
+        '{"env_vars": WORKER_ENV},',
         ["tests/marl/test_numerics.py"],
     ),
     (
@@ -299,6 +299,13 @@ BUGS: list[tuple] = [
         "            [self.seed_graphs.get(seed, self.graph) for seed in self.seeds],",
         "            [self.seed_graphs.get(s, self.graph) for s in range(len(self.seeds))],",
         ["tests/marl/test_seed_graphs.py"],
+    ),
+    (
+        "Ray tasks left at Ray's worker niceness (15), starved beside any busy process",
+        "relnet_marl/workers.py",
+        '                runtime_env={"env_vars": {**(env or {}), **WORKER_ENV}},',
+        '                runtime_env={"env_vars": {**(env or {})}},',
+        ["tests/marl/test_workers.py::test_ray_tasks_train_at_the_drivers_priority"],
     ),
 ]
 

@@ -41,6 +41,12 @@ from relnet_marl.run.directory import RunDir
 MAX_RETRIES = 3
 """How often one job may lose its worker process before it is given up."""
 
+WORKER_ENV = {"RAY_worker_niceness": "0"}
+"""What every Ray task's worker process starts with. Ray starts its workers at niceness 15
+to keep a driver responsive; a relnet task is the training itself, and at 15 it gets a
+few percent of a core beside any other busy process (a 40-episode run: 12 s on an idle
+machine, 206 s beside one busy loop per core)."""
+
 DirJob = tuple[Callable[..., int], tuple, Path]
 """``(fn, args, run_dir)``: a job that trains ``fn(*args, run_dir)`` into a run directory
 and returns the episode it started from (0: from scratch)."""
@@ -123,7 +129,7 @@ def run_ray_jobs(
                 num_cpus=1,
                 max_retries=MAX_RETRIES,
                 retry_exceptions=False,
-                runtime_env={"env_vars": env} if env else None,
+                runtime_env={"env_vars": {**(env or {}), **WORKER_ENV}},
             )(fn)
             refs[task.remote(*args)] = key
         results: dict[str, Any] = {}

@@ -105,6 +105,20 @@ def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Pa
     assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
 
 
+def _niceness() -> int:
+    return os.nice(0)
+
+
+def test_ray_tasks_train_at_the_drivers_priority(ray_session) -> None:
+    """Ray starts its workers at niceness 15: a training task there starves beside any
+    other busy process, so every relnet task runs at niceness 0."""
+    from relnet_marl.workers import run_ray_jobs
+
+    results, errors = run_ray_jobs({"probe": (_niceness, ())}, None, print)
+    assert errors == {}
+    assert results["probe"] == 0
+
+
 def test_a_split_run_shows_the_first_workers_progress(tmp_path, capfd) -> None:
     args = [a for a in ARGS if a != "--no-progress"]
     assert main(["train", *args, "--workers", "2", "--out", str(tmp_path / "run")]) == 0
