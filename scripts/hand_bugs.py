@@ -307,6 +307,16 @@ BUGS: list[tuple] = [
         '                runtime_env={"env_vars": {**(env or {})}},',
         ["tests/marl/test_workers.py::test_ray_tasks_train_at_the_drivers_priority"],
     ),
+    (
+        "an episode replay restored without its episodes' lengths (GRU agents' resume)",
+        "relnet_marl/replay.py",
+        '        self.length_SC[:, :size] = state["length_SC"]',
+        "        pass",
+        [
+            "tests/marl/test_reliability.py::"
+            "test_interrupt_at_each_point_of_the_checkpoint_cycle_resumes_exactly[gru]"
+        ],
+    ),
 ]
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import os
 
 import pytest
 
@@ -18,6 +19,22 @@ from relnet_marl import numerics
 numerics.request("portable")
 
 from relnet_envs.resource_grid.scenarios import SCENARIOS  # noqa: E402 (after the numerics)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist, each test process owns one core (its CPU affinity), and so do
+    the processes its tests start. xdist already runs one test per core; a test's
+    ``relnet train`` would otherwise split its seeds over every core by default
+    (``workers.available_cores``), putting several busy processes on each core. Tests that
+    split on purpose say ``--workers N``; their processes then share their test's core."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
+    if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    if count <= len(cores):  # more test processes than cores: leave the OS to share them
+        os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})
+
 
 SWITCH_VARIANTS = [
     {"n_agents": n, "full_observable": full, "clock": clock}

@@ -16,7 +16,6 @@ Backends (``relnet_marl.workers.run_in_dirs``)
 
 from __future__ import annotations
 
-import os
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -27,7 +26,7 @@ from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.session import open_or_resume
-from relnet_marl.workers import run_in_dirs
+from relnet_marl.workers import available_cores, run_in_dirs
 
 
 @dataclass(frozen=True)
@@ -74,7 +73,7 @@ def reproduce(
         raise ValueError(f"unknown experiment id(s) {unknown}; known: {', '.join(EXPERIMENTS)}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; known: {', '.join(BACKENDS)}")
-    workers = workers or os.cpu_count() or 1
+    workers = workers or available_cores()
     out = Path(out)
     runs = out / "runs"
     try:

@@ -121,7 +121,7 @@ def run_ray_jobs(
         if address:
             ray.init(address=address)
         else:
-            ray.init(num_cpus=os.cpu_count(), include_dashboard=False)
+            ray.init(num_cpus=available_cores(), include_dashboard=False)
     try:
         refs = {}
         for key, (fn, args) in jobs.items():
@@ -192,10 +192,20 @@ def split_seeds(seeds: Sequence[int], workers: int) -> list[tuple[int, ...]]:
     return [tuple(int(s) for s in group) for group in np.array_split(list(seeds), workers)]
 
 
+def available_cores() -> int:
+    """The cores this process may run on: its CPU affinity where the OS keeps one (a batch
+    scheduler's allocation, ``taskset``), which ``os.cpu_count()`` ignores (a job given 4
+    cores of a 128-core node would otherwise start 128 workers); else every core."""
+    try:
+        return len(os.sched_getaffinity(0)) or 1
+    except AttributeError:  # no affinity outside Linux
+        return os.cpu_count() or 1
+
+
 def planned_workers(config: TrainConfig, run_dir: str | Path, resume: bool) -> int:
     """How many processes train ``config`` into ``run_dir``: a resumed run keeps the split
-    its directory was started with; otherwise ``run.workers``, unset meaning one per core
-    and at most one per seed."""
+    its directory was started with; otherwise ``run.workers``, unset meaning one per
+    available core and at most one per seed."""
     run = RunDir(run_dir)
     wanted = config.run.workers
     if resume and run.holds_run():
@@ -209,7 +219,7 @@ def planned_workers(config: TrainConfig, run_dir: str | Path, resume: bool) -> i
     if wanted is not None:
         split_seeds(config.run.seeds, wanted)  # the range check
         return wanted
-    return max(1, min(os.cpu_count() or 1, len(config.run.seeds)))
+    return max(1, min(available_cores(), len(config.run.seeds)))
 
 
 @functools.cache  # one watcher per process (a Ray worker runs many jobs)

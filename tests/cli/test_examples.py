@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
@@ -29,6 +31,7 @@ def test_train_ravdn_script(tmp_path) -> None:
     assert summary["episodes"] == 4
 
 
+@pytest.mark.slow  # a real pip install and four fresh processes (entry points: test_registry)
 def test_plugin_package_installs_and_is_used_by_name(tmp_path) -> None:
     site = tmp_path / "site"
     pip = [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site)]

@@ -284,6 +284,7 @@ if __name__ == "__main__":
 """
 
 
+@pytest.mark.slow  # a SIGKILLed process tree (in-process resume: the tests above)
 def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -> None:
     """A worker is killed after its run's first checkpoint: the run resumes from that
     checkpoint (not from scratch) and ends with the uninterrupted run's metrics and weights."""
@@ -367,6 +368,7 @@ def _die_on_first_attempt(exp_id, seeds, episodes, marker, run_dir):
     return train_local(exp_id, seeds, episodes, run_dir)
 
 
+@pytest.mark.slow  # a Ray worker killed mid-task, then its retry
 def test_ray_backend_retries_a_task_whose_worker_died(
     ray_session, local_run: Path, tmp_path: Path
 ) -> None:

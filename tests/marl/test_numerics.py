@@ -127,6 +127,7 @@ def test_the_recorded_portable_digests_are_reproduced(run_id: str, tmp_path: Pat
     }
 
 
+@pytest.mark.slow  # the reference run over two processes (one fresh process: above)
 @needs_portable
 def test_worker_processes_compute_in_portable_numerics(tmp_path: Path) -> None:
     run = RUNS["switch2-b"]

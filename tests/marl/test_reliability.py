@@ -67,7 +67,11 @@ def _assert_same_run(a: Path, b: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "episodes", "every"), [("mlp", 150, 20), ("gru", 60, 10)], ids=["mlp", "gru"]
+    ("kind", "episodes", "every"),
+    [
+        pytest.param("mlp", 150, 20, id="mlp"),
+        pytest.param("gru", 60, 10, id="gru", marks=pytest.mark.slow),  # in-process: below
+    ],
 )
 def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(
     tmp_path, capsys, kind: str, episodes: int, every: int
@@ -103,12 +107,15 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(
     assert not list(killed.glob(".*.tmp"))
 
 
+@pytest.mark.parametrize("kind", ["mlp", "gru"])
 def test_interrupt_at_each_point_of_the_checkpoint_cycle_resumes_exactly(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, kind: str
 ) -> None:
-    """In-process: stop right after, just before and between checkpoints."""
+    """In-process: stop right after, just before and between checkpoints (GRU agents:
+    their episode replay too)."""
     config = TrainConfig()
     for key, value in {
+        "network.kind": kind,
         "run.seeds": "0,1",
         "run.episodes": 24,
         "run.checkpoint_every": 6,

@@ -70,8 +70,8 @@ def test_a_split_population_writes_the_bytes_of_one_process(
     out = tmp_path / "split"
     seeds = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.3=c"]
     seeds += ["--set", f"reward.seed_graphs.11={weights_file}"]
-    args = [a if a != "1" or i != BASE.index("--workers") + 1 else "3" for i, a in enumerate(BASE)]
-    assert main(["train", *args, *seeds, "--out", str(out)]) == 0
+    # two groups, [0, 3] and [11]: each hands its workers its own seeds' graphs
+    assert main(["train", *BASE, *seeds, "--workers", "2", "--out", str(out)]) == 0
     for name in ["summary.json", "metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]:
         assert (out / name).read_bytes() == (mixed / name).read_bytes(), name
 

@@ -40,20 +40,28 @@ def one_process(tmp_path_factory) -> Path:
     return out
 
 
-def test_two_workers_write_the_bytes_of_one_process(one_process: Path, tmp_path, capsys) -> None:
+def test_two_workers_write_the_bytes_of_one_process(one_process: Path, tmp_path, capfd) -> None:
+    """Metrics, summary and config.json (which says what a run computes, not how it was
+    split), and one progress bar: worker 0's, from its own process, run to the end."""
     out = tmp_path / "run"
-    assert main(["train", *ARGS, "--workers", "2", "--out", str(out)]) == 0
+    args = [a for a in ARGS if a != "--no-progress"]
+    assert main(["train", *args, "--workers", "2", "--out", str(out)]) == 0
+    err = capfd.readouterr().err
+    assert "40/40" in err
+    # one bar, not one per worker: tqdm draws a bar's start once and may redraw its end
+    assert err.count("| 0/40 [") == 1, err
     assert _files(out) == _files(one_process)
+    assert (out / "config.json").read_bytes() == (one_process / "config.json").read_bytes()
+    assert json.loads((out / "config.json").read_text())["run"]["workers"] is None
     assert [p.name for p in sorted((out / "workers").iterdir())] == ["0", "1"]
     seeds = [json.loads((out / "workers" / k / "summary.json").read_text())["seeds"] for k in "01"]
     assert seeds == [[0, 1], [2]]
     rows = (one_process / "metrics_seed0.csv").read_text().splitlines()
     assert len({row.split(",")[-1] for row in rows[1:]}) > 30  # losses that differ: it learnt
-    capsys.readouterr()
     assert main(["eval", str(out)]) == 0
-    split_eval = capsys.readouterr().out
+    split_eval = capfd.readouterr().out
     assert main(["eval", str(one_process)]) == 0
-    assert capsys.readouterr().out == split_eval
+    assert capfd.readouterr().out == split_eval
 
 
 def _die_after_first_checkpoint(config: dict, part_dir: str) -> int:
@@ -119,15 +127,6 @@ def test_ray_tasks_train_at_the_drivers_priority(ray_session) -> None:
     assert results["probe"] == 0
 
 
-def test_a_split_run_shows_the_first_workers_progress(tmp_path, capfd) -> None:
-    args = [a for a in ARGS if a != "--no-progress"]
-    assert main(["train", *args, "--workers", "2", "--out", str(tmp_path / "run")]) == 0
-    err = capfd.readouterr().err
-    assert "40/40" in err  # the bar of worker 0 (from its own process), run to the end
-    # one bar, not one per worker: tqdm draws a bar's start once and may redraw its end
-    assert err.count("| 0/40 [") == 1, err
-
-
 def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--address", "h:6379", "--out", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"
@@ -146,6 +145,7 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
+@pytest.mark.slow  # a SIGKILLed process tree, then a resumed split
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
 def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, tmp_path):
     """SIGKILL the ``relnet train --workers 2`` process itself: its workers must not go on
@@ -215,12 +215,17 @@ def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
     assert err == "relnet: error: run.workers must be in [1, 3] (one seed each at least)"
 
 
-def test_the_default_split_is_one_worker_per_core_and_seed(tmp_path, monkeypatch) -> None:
+def test_the_default_split_is_one_worker_per_available_core_and_seed(tmp_path, monkeypatch) -> None:
+    """Cores the process may run on (its affinity: a batch job's allocation), not the
+    machine's count: a job given 2 cores of an 8-core node starts 2 workers."""
     config = TrainConfig()
     config.set("run.seeds", "0,1,2")
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
     for cores, expected in ((1, 1), (2, 2), (8, 3)):
-        monkeypatch.setattr(os, "cpu_count", lambda cores=cores: cores)
+        monkeypatch.setattr(os, "sched_getaffinity", lambda _, n=cores: set(range(n)))
         assert planned_workers(config, tmp_path / "new", resume=False) == expected
+    monkeypatch.delattr(os, "sched_getaffinity")  # as outside Linux: the machine's count
+    assert planned_workers(config, tmp_path / "new", resume=False) == 3
     monkeypatch.setattr(os, "cpu_count", lambda: None)
     assert planned_workers(config, tmp_path / "new", resume=False) == 1
     config.set("run.workers", 2)
@@ -230,7 +235,7 @@ def test_the_default_split_is_one_worker_per_core_and_seed(tmp_path, monkeypatch
 def test_a_resumed_run_keeps_its_split(one_process: Path, tmp_path, monkeypatch) -> None:
     """Resuming on a machine with more cores (or with --workers) may not re-split a run:
     each group's checkpoint holds its own seeds."""
-    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda _: set(range(8)))
     config = TrainConfig()
     config.set("run.seeds", "0,1,2")
     assert planned_workers(config, one_process, resume=True) == 1  # trained in one process
@@ -242,14 +247,6 @@ def test_a_resumed_run_keeps_its_split(one_process: Path, tmp_path, monkeypatch)
     config.set("run.workers", 3)
     with pytest.raises(ValueError, match=r"was trained by 2 worker process\(es\): resume it"):
         planned_workers(config, split, resume=True)
-
-
-def test_the_split_is_not_recorded_in_the_config(one_process: Path, tmp_path) -> None:
-    """config.json says what a run computes; one process and two write the same file."""
-    out = tmp_path / "run"
-    assert main(["train", *ARGS, "--workers", "2", "--out", str(out)]) == 0
-    assert (out / "config.json").read_bytes() == (one_process / "config.json").read_bytes()
-    assert json.loads((out / "config.json").read_text())["run"]["workers"] is None
 
 
 @pytest.mark.slow  # eleven worker processes
