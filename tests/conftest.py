@@ -19,6 +19,7 @@ from relnet_marl import numerics
 numerics.request("portable")
 
 from relnet_envs.resource_grid.scenarios import SCENARIOS  # noqa: E402 (after the numerics)
+from tests import EVERY_CORE  # noqa: E402
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -31,9 +32,8 @@ def pytest_configure(config: pytest.Config) -> None:
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
     if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
         return
-    cores = sorted(os.sched_getaffinity(0))
-    if count <= len(cores):  # more test processes than cores: leave the OS to share them
-        os.sched_setaffinity(0, {cores[int(worker[2:]) % len(cores)]})
+    if count <= len(EVERY_CORE):  # more test processes than cores: the OS shares them
+        os.sched_setaffinity(0, {EVERY_CORE[int(worker[2:]) % len(EVERY_CORE)]})
 
 
 SWITCH_VARIANTS = [

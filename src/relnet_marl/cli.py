@@ -62,8 +62,8 @@ TRAIN_FLAGS = {
     "--episodes": ("run.episodes", "training episodes per seed (default: the env's budget)"),
     "--workers": (
         "run.workers",
-        "worker processes to split the seeds over (default: one per core, at most one per"
-        " seed; every seed's numbers are the same)",
+        "worker processes to split the seeds over (default: one per available core, at most"
+        " one per seed; every seed's numbers are the same)",
     ),
 }
 

@@ -218,9 +218,10 @@ class RunConfig:
     workers: int | None = None
     """Worker processes the population is split over (``relnet train --workers N``): seeds
     are independent, so every seed's numbers are the same whatever the split. Unset: one
-    per core, at most one per seed (measured 1.3x faster with two on 2 cores); a resumed
-    run keeps the split it started with. How a run is run, not what it computes: it is
-    not recorded in config.json (the run directory's layout shows the split)."""
+    per core this process may run on (its CPU affinity), at most one per seed (measured
+    1.3x faster with two on 2 cores); a resumed run keeps the split it started with. How
+    a run is run, not what it computes: it is not recorded in config.json (the run
+    directory's layout shows the split)."""
     threads: int = 1
     """torch CPU threads. One is fastest here: the matrices are small, and more threads
     add synchronisation (measured 7x slower with two on a 2-core machine)."""

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -28,6 +29,7 @@ from relnet_marl.config import TrainConfig
 from relnet_marl.envs import make_core, resolve_config
 from relnet_marl.graphs import resolve_graph
 from relnet_marl.trainer import Trainer
+from tests import EVERY_CORE
 
 pytestmark = pytest.mark.slow  # minutes: real populations to convergence
 
@@ -82,7 +84,13 @@ def _optimum(settings: dict) -> dict[str, float]:
 @pytest.fixture(scope="module")
 def finals() -> dict[tuple[str, str], dict]:
     """The final greedy rewards of every run: ``{(world, graph): summary["final"]}``."""
-    pool = ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(
+        max_workers=2,
+        mp_context=multiprocessing.get_context("spawn"),
+        # these runs are the suite's longest: over both cores, not only this test's own
+        initializer=os.sched_setaffinity if EVERY_CORE else None,
+        initargs=(0, EVERY_CORE) if EVERY_CORE else (),
+    )
     with pool:
         futures = {
             key: pool.submit(_train_cli, CLI_DEFAULTS)
