@@ -1,9 +1,11 @@
 """Copy the tables of ``results/paper/results.md`` into README.md, between its result
-markers, and the table of every config key (from the config's attribute docstrings) into
-docs/training.md, between its config markers.
+markers, the table of every config key (from the config's attribute docstrings) into
+docs/training.md, between its config markers, and the per-path shares of
+``results/numerics/paths.md`` into docs/reproduction.md, between its paths markers.
 
-Run after ``relnet report results/paper`` or a change to a config field;
-``tests/cli/test_results.py`` and ``tests/test_docs.py`` check that both are current.
+Run after ``relnet report results/paper``, ``benchmarks/arithmetic_paths.py`` or a change
+to a config field; ``tests/cli/test_results.py`` and ``tests/test_docs.py`` check that
+all three are current.
 
     python scripts/readme_tables.py
 """
@@ -37,6 +39,8 @@ def main() -> None:
     block = md[md.index("## Table I") : end].strip().replace("## Table", "### Table")
     replace_between(ROOT / "README.md", "results", block)
     replace_between(ROOT / "docs" / "training.md", "config", config_table())
+    paths = (ROOT / "results" / "numerics" / "paths.md").read_text().strip()
+    replace_between(ROOT / "docs" / "reproduction.md", "paths", paths)
 
 
 if __name__ == "__main__":

@@ -455,3 +455,13 @@ def test_the_config_table_is_the_configs_own() -> None:
     found = re.search(r"<!-- config:begin -->\n(.*?)\n<!-- config:end -->", text, re.S)
     assert found, "docs/training.md has no <!-- config:begin/end --> markers"
     assert found.group(1) == config_table(), "run python scripts/readme_tables.py"
+
+
+def test_the_per_path_shares_are_the_measured_ones() -> None:
+    """docs/reproduction.md's table of claims under other arithmetic is
+    results/numerics/paths.md, which benchmarks/arithmetic_paths.py writes."""
+    text = (ROOT / "docs" / "reproduction.md").read_text()
+    found = re.search(r"<!-- paths:begin -->\n(.*?)\n<!-- paths:end -->", text, re.S)
+    assert found, "docs/reproduction.md has no <!-- paths:begin/end --> markers"
+    measured = (ROOT / "results" / "numerics" / "paths.md").read_text().strip()
+    assert found.group(1) == measured, "run python scripts/readme_tables.py"
