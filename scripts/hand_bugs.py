@@ -317,6 +317,20 @@ BUGS: list[tuple] = [
             "test_interrupt_at_each_point_of_the_checkpoint_cycle_resumes_exactly[gru]"
         ],
     ),
+    (
+        "Boltzmann exploration multiplies by its temperature instead of dividing",
+        "relnet_marl/exploration.py",
+        "np.where(mask_SAK, q_SAK / level + gumbel_SAK, -np.inf)",
+        "np.where(mask_SAK, q_SAK * level + gumbel_SAK, -np.inf)",
+        ["tests/marl/test_exploration.py"],
+    ),
+    (
+        "the trainer acts epsilon-greedily whatever exploration.kind says",
+        "relnet_marl/trainer.py",
+        "self.collector = Collector(env, net, S, explore)",
+        "self.collector = Collector(env, net, S)",
+        ["tests/marl/test_exploration.py"],
+    ),
 ]
 
 

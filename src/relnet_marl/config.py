@@ -181,6 +181,11 @@ def with_fallbacks(config: Any, section: str, own: Mapping[str, Any] | None = No
 
 @dataclass
 class ExplorationConfig:
+    kind: str = "epsilon_greedy"
+    """The behaviour policy (``relnet_marl.exploration``, or a plugin's):
+    ``epsilon_greedy`` takes a random action with probability epsilon; ``boltzmann``
+    samples softmax(Q / epsilon), the same annealed value read as a temperature (random
+    where an agent's Q-values are nearly equal, greedy where they differ)."""
     eps_start: float = 1.0
     """Epsilon of the epsilon-greedy behaviour policy at episode 0."""
     eps_end: float | None = None

@@ -1,9 +1,10 @@
 """Name -> constructor registries, one per strategy kind, extended by entry points.
 
-A third-party package adds a graph, mixer or aggregator by declaring an entry point
-in the group of its kind (``relnet_marl.graphs``, ``relnet_marl.mixers``,
-``relnet_marl.aggregators``); the object it names must have the kind's constructor
-signature (see ``GRAPHS``, ``MIXERS``, ``AGGREGATORS`` where they are defined). A name
+A third-party package adds a graph, mixer, aggregator, network, exploration strategy or
+env by declaring an entry point in the group of its kind (``relnet_marl.graphs``,
+``relnet_marl.mixers``, ``relnet_marl.aggregators``, ``relnet_marl.networks``,
+``relnet_marl.explorations``, ``relnet_marl.envs``); the object it names must have the
+kind's constructor signature (see ``GRAPHS``, ``MIXERS``, ... where they are defined). A name
 defined twice, built in or by a plugin, is an error: silently shadowing a strategy
 would make results depend on which packages happen to be installed.
 """

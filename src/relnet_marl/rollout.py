@@ -1,4 +1,5 @@
-"""Acting and collecting: epsilon-greedy actions and whole episodes of every seed.
+"""Acting and collecting: whole episodes of every seed, acting through an exploration
+strategy (``relnet_marl.exploration``).
 
 This is the controller half of the trainer (learning is ``learner.py``): all seeds'
 env copies step in lock step through one ``VecEnv``, act through one batched forward
@@ -15,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from relnet_marl.exploration import Exploration, epsilon_greedy
 from relnet_marl.networks import PopulationNetwork
 from relnet_marl.returns import windows
 from relnet_marl.streams import reset_seeds
@@ -84,32 +86,17 @@ class EpisodeBuffers:
         return now | windows(self.episode(), length_S, n, seen=("obs", "mask", "state"))
 
 
-def epsilon_greedy(
-    q_SAK: np.ndarray,
-    mask_SAK: np.ndarray,
-    u_SAK1: np.ndarray | None,
-    epsilon: float,
-    greedy_agents: Sequence[int] = (),
-) -> np.ndarray:
-    """``action_SA``: the best allowed action, or with probability epsilon a uniformly
-    random allowed one. ``u_SAK1`` are uniforms in [0, 1): ``[..., 0]`` decides whether
-    to explore, ``[..., 1:]`` pick the random action (the largest allowed one wins);
-    None means greedy. ``greedy_agents`` never explore (frozen agents)."""
-    action_SA = np.where(mask_SAK, q_SAK, -np.inf).argmax(2)
-    if u_SAK1 is None:
-        return action_SA
-    random_SA = np.where(mask_SAK, u_SAK1[..., 1:], -1.0).argmax(2)
-    explore_SA = u_SAK1[..., 0] < epsilon
-    if len(greedy_agents):
-        explore_SA[:, list(greedy_agents)] = False
-    return np.where(explore_SA, random_SA, action_SA)
-
-
 class Collector:
     """Runs episodes of every seed's env copy with the seeds' current agent networks."""
 
-    def __init__(self, env: VecEnv, net: PopulationNetwork, n_seeds: int) -> None:
-        self.env, self.net, self.n_seeds = env, net, n_seeds
+    def __init__(
+        self,
+        env: VecEnv,
+        net: PopulationNetwork,
+        n_seeds: int,
+        explore: Exploration = epsilon_greedy,
+    ) -> None:
+        self.env, self.net, self.n_seeds, self.explore = env, net, n_seeds, explore
         A = len(env.agents)
         self.buffers = EpisodeBuffers.allocate(
             n_seeds, env.max_steps, A, env.obs_dim, env.n_actions, env.state_dim
@@ -124,7 +111,7 @@ class Collector:
     def rollout(
         self,
         reset_seeds_S: Sequence[int],
-        epsilon: float,
+        level: float,
         noise_STAK1: np.ndarray | None,
         greedy_agents: Sequence[int] = (),
         on_step: Callable[[np.ndarray], None] | None = None,
@@ -133,6 +120,7 @@ class Collector:
 
         Returns per-agent undiscounted returns ``(S, A)`` and ``length_S``, each seed's
         number of steps before all its agents finished or time ran out.
+        ``level`` is the exploration level (epsilon, or a temperature: the strategy's);
         ``noise_STAK1`` None means greedy actions (a test episode). The loop works on
         numpy views of the buffers: no tensors are made per step but activations.
         The network's hidden state (none for a feed-forward one) starts at zero and is
@@ -156,7 +144,7 @@ class Collector:
                 q_SA1K, h_SA1H = self.net.step(self._obs_t[t], h_SA1H)
                 q_SAK = q_SA1K.numpy()[:, :, 0]
                 u_SAK1 = None if noise_STAK1 is None else noise_STAK1[:, t]
-                action_SA = epsilon_greedy(q_SAK, mask[:, t], u_SAK1, epsilon, greedy_agents)
+                action_SA = self.explore(q_SAK, mask[:, t], u_SAK1, level, greedy_agents)
                 action[:, t] = action_SA
                 step, reward_SA, terminated_SA, truncated_SA = env.step(action_SA)
                 reward[:, t] = reward_SA

@@ -33,6 +33,7 @@ from relnet_marl.config import (
     validate,
 )
 from relnet_marl.envs import make_vec_env, resolve_config
+from relnet_marl.exploration import EXPLORATIONS
 from relnet_marl.graphs import RelationalGraph, graph_for
 from relnet_marl.learner import Learner
 from relnet_marl.mixers import MIXERS, MixerSpec
@@ -126,7 +127,8 @@ class Trainer:
             [self.seed_graphs.get(seed, self.graph) for seed in self.seeds],
         )
         self.learner = Learner(net, mixer, aggregator, config.learner)
-        self.collector = Collector(env, net, S)
+        explore = EXPLORATIONS.get(config.exploration.kind)
+        self.collector = Collector(env, net, S, explore)
         self.replay = self.learner.scheme.replay(self.collector.buffers, S, config.replay.capacity)
         self.streams = SeedStreams(self.seeds)
         self.episode = 0

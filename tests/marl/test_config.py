@@ -49,6 +49,7 @@ EXPLICIT = {  # every key but run.workers: a value other than its default, falsy
     "learner.reward_scale": True,
     "learner.double_q": True,
     "learner.n_step": 4,
+    "exploration.kind": "boltzmann",
     "exploration.eps_start": 0.0,
     "exploration.eps_end": 0.0,
     "exploration.anneal_fraction": 1.0,

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from relnet_marl.rollout import Collector, EpisodeBuffers, epsilon_greedy
+from relnet_marl.rollout import Collector, EpisodeBuffers
 from relnet_marl.vec_env import VecStep
 
 S, A, K, OBS, D, T = 2, 2, 3, 3, 2, 4
@@ -139,41 +139,6 @@ def _returns() -> np.ndarray:
                 if ALIVE[s][t][a]:
                     out[s, a] += (10 * s + a + 1) * (t + 1)
     return out
-
-
-def test_epsilon_greedy_takes_the_best_allowed_action() -> None:
-    q = np.array([[[1.0, 5.0, 3.0], [-4.0, -1.0, -2.0]]])
-    mask = np.array([[[True, False, True], [True, True, True]]])
-    assert epsilon_greedy(q, mask, None, 1.0).tolist() == [[2, 1]]  # None: greedy at any eps
-    u = np.array([[[0.99, 0.9, 0.95, 0.2], [0.7, 0.1, 0.2, 0.3]]])
-    assert epsilon_greedy(q, mask, u, 0.5).tolist() == [[2, 1]]  # u[..., 0] >= eps: greedy
-
-
-def test_epsilon_greedy_explores_with_the_largest_allowed_uniform() -> None:
-    q = np.array([[[1.0, 5.0, 3.0], [-4.0, -1.0, -2.0]]])
-    mask = np.array([[[True, False, True], [True, True, False]]])
-    # agent 0: u = 0.95 is on a refused action, so 0.9 (action 0) wins; agent 1: 0.3 is
-    # refused, 0.2 (action 1) wins, and its greedy action is also 1.
-    u = np.array([[[0.1, 0.9, 0.95, 0.2], [0.0, 0.1, 0.2, 0.3]]])
-    assert epsilon_greedy(q, mask, u, 0.5).tolist() == [[0, 1]]
-    u[0, 1, 1:] = [0.6, 0.05, 0.0]  # agent 1 now explores to action 0
-    assert epsilon_greedy(q, mask, u, 0.5).tolist() == [[0, 0]]
-    # u[..., 0] == epsilon is not below it: no exploration (and epsilon 0 never explores)
-    u[0, :, 0] = 0.5
-    assert epsilon_greedy(q, mask, u, 0.5).tolist() == [[2, 1]]
-    u[0, :, 0] = 0.0
-    assert epsilon_greedy(q, mask, u, 0.0).tolist() == [[2, 1]]
-
-
-def test_greedy_agents_never_explore() -> None:
-    q = np.zeros((2, 3, 2))
-    q[..., 1] = 1.0  # everybody's best action is 1
-    mask = np.ones((2, 3, 2), bool)
-    u = np.zeros((2, 3, 3))
-    u[..., 1] = 0.9  # exploring picks action 0
-    assert epsilon_greedy(q, mask, u, 1.0).tolist() == [[0, 0, 0]] * 2
-    assert epsilon_greedy(q, mask, u, 1.0, [1]).tolist() == [[0, 1, 0]] * 2
-    assert epsilon_greedy(q, mask, u, 1.0, (0, 2)).tolist() == [[1, 0, 1]] * 2
 
 
 def test_buffers_are_preallocated_one_longer_than_the_horizon() -> None:
