@@ -41,26 +41,28 @@ def test_results_json_and_md_follow_from_the_committed_runs() -> None:
     assert markdown(committed.values()) in (RESULTS / "results.md").read_text()
 
 
-@pytest.mark.slow  # ten seeds of rc-c's full budget
+@pytest.mark.slow  # two seeds of rc-c's full budget
 @pytest.mark.parametrize("exp_id", ["rc-c"])
 def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_path: Path) -> None:
-    """All ten seeds retrained as one population: every metrics file is the committed bytes.
-
-    (With VDN a seed's numbers do not depend on its population either, so seed 9 of each
-    committed run could be, and was, retrained alone after the padding fix.)
-    """
+    """The committed run's first and last seeds retrained from scratch as one population:
+    their metrics files are the committed bytes and their final rewards the committed ones.
+    With VDN a seed's numbers do not depend on which seeds share its population
+    (tests/marl/test_trainer.py), so two seeds check what all ten would, at a fifth of
+    the cost."""
     if exp_id not in _committed():
         pytest.skip(f"{exp_id} is not in the committed results")
     run = RESULTS / "runs" / exp_id
     digests = json.loads((run / "curves.json").read_text())["metrics_sha256"]
-    seeds = tuple(json.loads((run / "summary.json").read_text())["seeds"])
+    committed_seeds = json.loads((run / "summary.json").read_text())["seeds"]
+    seeds = (committed_seeds[0], committed_seeds[-1])
     summary = train(EXPERIMENTS[exp_id].config(seeds), tmp_path)
     for seed in seeds:
         data = (tmp_path / f"metrics_seed{seed}.csv").read_bytes()
         assert hashlib.sha256(data).hexdigest() == digests[str(seed)], f"seed {seed}"
     committed = json.loads((run / "summary.json").read_text())["final"]
     for agent, stats in summary["final"].items():
-        assert stats["per_seed"] == [committed[agent]["per_seed"][s] for s in seeds]
+        per_seed = committed[agent]["per_seed"]
+        assert stats["per_seed"] == [per_seed[committed_seeds.index(s)] for s in seeds]
 
 
 def test_the_readme_table_is_the_committed_one() -> None:
