@@ -21,6 +21,17 @@ numerics.request("portable")
 from relnet_envs.resource_grid.scenarios import SCENARIOS  # noqa: E402 (after the numerics)
 from tests import EVERY_CORE  # noqa: E402
 
+LONGEST_FIRST = ("tests/marl/test_learning.py", "tests/test_standard_benchmarks.py")
+"""Modules that each take minutes, longest first."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The longest modules first. ``--dist loadscope`` hands each module to one worker,
+    in collection order (see ``pytest_configure``): a long module handed out last runs
+    alone at the end while the other core idles, as test_learning's 17 minutes did."""
+    rank = {path: k for k, path in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.nodeid.split("::")[0], len(rank)))
+
 
 def pytest_configure(config: pytest.Config) -> None:
     """Under pytest-xdist, each test process owns one core (its CPU affinity), and so do
@@ -28,6 +39,10 @@ def pytest_configure(config: pytest.Config) -> None:
     ``relnet train`` would otherwise split its seeds over every core by default
     (``workers.available_cores``), putting several busy processes on each core. Tests that
     split on purpose say ``--workers N``; their processes then share their test's core."""
+    if hasattr(config.option, "loadscopereorder"):
+        # xdist would hand out the modules with the most tests first, whatever their
+        # length: keep the order above instead
+        config.option.loadscopereorder = False
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
     count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0"))
     if not worker.startswith("gw") or not hasattr(os, "sched_setaffinity"):
