@@ -331,6 +331,70 @@ BUGS: list[tuple] = [
         "self.collector = Collector(env, net, S)",
         ["tests/marl/test_exploration.py"],
     ),
+    # Issue 28: the second audit's survivors.
+    (
+        "a resumed run's TensorBoard drops its checkpoint's own episode",
+        "relnet_marl/run/logger.py",
+        "purge = episode + 1 if resume_at is not None else None",
+        "purge = episode if resume_at is not None else None",
+        ["tests/marl/test_trainer.py::test_a_resumed_run_logs_each_episode_to_tensorboard_once"],
+    ),
+    (
+        "a resumed QMIX run starts from freshly initialised mixer weights",
+        "relnet_marl/learner.py",
+        '        self.mixer.load_state_dict(state["mixer"])',
+        "        pass",
+        ["tests/marl/test_resume_streams.py"],
+    ),
+    (
+        "a resumed QMIX run starts from a freshly initialised target mixer",
+        "relnet_marl/learner.py",
+        '        self.target_mixer.load_state_dict(state["target_mixer"])',
+        "        pass",
+        ["tests/marl/test_resume_streams.py"],
+    ),
+    (
+        "a resumed run forgets its failed seeds",
+        "relnet_marl/trainer.py",
+        '        self.failed = {int(k): v for k, v in state["failed"].items()}',
+        "        self.failed = {}",
+        ["tests/marl/test_resume_streams.py"],
+    ),
+    (
+        "a seed whose final return is exactly 0.0 left out of the mean as if it had failed",
+        "relnet_marl/run/summary.py",
+        "kept = [v for v in per_seed if v is not None]",
+        "kept = [v for v in per_seed if v]",
+        ["tests/marl/test_workers.py::test_splits_and_merges_keep_the_configs_order_and_zeros"],
+    ),
+    (
+        "seeds sorted before the worker split",
+        "relnet_marl/workers.py",
+        "np.array_split(list(seeds), workers)",
+        "np.array_split(sorted(seeds), workers)",
+        ["tests/marl/test_workers.py::test_splits_and_merges_keep_the_configs_order_and_zeros"],
+    ),
+    (
+        "a merged summary's failed seeds sorted as text ('10' before '2')",
+        "relnet_marl/run/summary.py",
+        "sorted(failed.items(), key=lambda kv: int(kv[0]))",
+        "sorted(failed.items())",
+        ["tests/marl/test_workers.py::test_splits_and_merges_keep_the_configs_order_and_zeros"],
+    ),
+    (
+        "per-seed weights listed in the order they were set, not the population's",
+        "relnet_marl/run/summary.py",
+        "        for seed in seeds\n",
+        "        for seed in seed_graphs\n",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
+    (
+        "an old config's explicit false dropped as if unset",
+        "relnet_marl/config.py",
+        "k: v for k, v in legacy.items() if v is not None and (accepted is None or k in accepted)",
+        "k: v for k, v in legacy.items() if v and (accepted is None or k in accepted)",
+        ["tests/marl/test_config.py::test_an_old_config_keeps_its_explicit_false"],
+    ),
 ]
 
 

@@ -153,3 +153,13 @@ def test_a_resolved_config_is_resolved_once_and_copied_after() -> None:
     assert type(read_back) is TrainConfig
     assert read_back != resolved
     assert resolve_config(read_back) == resolved
+
+
+def test_an_old_config_keeps_its_explicit_false() -> None:
+    """A config.json from before ``env.kwargs`` held the world's options at the top of
+    its env section: read back, an explicit ``full_observable: false`` stays false (the
+    Switch entry's own default is true)."""
+    old = {"env": {"name": "switch", "n_agents": 2, "full_observable": False, "clock": None}}
+    config = resolve_config(TrainConfig.from_dict(old))
+    assert config.env.kwargs["full_observable"] is False
+    assert "clock" not in TrainConfig.from_dict(old).env.kwargs  # None: unset, not a value

@@ -58,9 +58,10 @@ class MemoryLog:
         self.summary = summary
 
 
-def _config(checkpoint_every: int, test_every: int) -> TrainConfig:
+def _config(checkpoint_every: int, test_every: int, mixer: str = "vdn") -> TrainConfig:
     config = TrainConfig()
     for key, value in {
+        "mixer.name": mixer,
         "env.name": "tests.odd_env:OddEnv",
         "run.seeds": "3,0",
         "run.episodes": EPISODES,
@@ -104,11 +105,11 @@ def _same_record(a: EpisodeRecord, b: EpisodeRecord) -> bool:
     )
 
 
-_REFERENCE: dict[tuple[int, int], MemoryLog] = {}
+_REFERENCE: dict[tuple[int, int, str], MemoryLog] = {}
 
 
-def _reference(checkpoint_every: int, test_every: int) -> MemoryLog:
-    key = (checkpoint_every, test_every)
+def _reference(checkpoint_every: int, test_every: int, mixer: str = "vdn") -> MemoryLog:
+    key = (checkpoint_every, test_every, mixer)
     if key not in _REFERENCE:
         trainer = Trainer(_config(*key))
         log = MemoryLog(trainer)
@@ -126,8 +127,27 @@ def _reference(checkpoint_every: int, test_every: int) -> MemoryLog:
 def test_a_restored_trainer_continues_exactly(
     kill: int, checkpoint_every: int, test_every: int
 ) -> None:
-    reference = _reference(checkpoint_every, test_every)
-    config = _config(checkpoint_every, test_every)
+    _continues_exactly(kill, checkpoint_every, test_every)
+
+
+@pytest.mark.parametrize("kill", [4, 7])
+def test_a_restored_qmix_trainer_continues_exactly(kill: int) -> None:
+    """QMIX's mixer and its target network carry weights of their own (VDN's sum none)."""
+    _continues_exactly(kill, 2, 3, "qmix")
+
+
+def test_a_restored_trainer_keeps_its_failed_seeds() -> None:
+    """A seed that failed stays failed, named with the episode it failed at."""
+    trainer = Trainer(_config(2, 2))
+    trainer.failed = {3: "non-finite loss at episode 1"}
+    restored = Trainer(_config(2, 2))
+    restored.load_state_dict(copy.deepcopy(trainer.state_dict()))
+    assert restored.failed == trainer.failed
+
+
+def _continues_exactly(kill: int, checkpoint_every: int, test_every: int, mixer: str = "vdn"):
+    reference = _reference(checkpoint_every, test_every, mixer)
+    config = _config(checkpoint_every, test_every, mixer)
     original = Trainer(config)
     stopped = MemoryLog(original, stop_after=kill)
     with pytest.raises(StopError):

@@ -30,8 +30,8 @@ def weights_file(tmp_path_factory) -> Path:
 def mixed(tmp_path_factory, weights_file: Path) -> Path:
     """Seeds 0, 3, 11: seed 0 on the base graph (b), 3 on graph c, 11 on a file's weights."""
     out = tmp_path_factory.mktemp("mixed") / "run"
-    seeds = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.3=c"]
-    seeds += ["--set", f"reward.seed_graphs.11={weights_file}"]
+    seeds = ["--seeds", "0,3,11", "--graph", "b"]
+    seeds += ["--set", f"reward.seed_graphs.11={weights_file}", "--set", "reward.seed_graphs.3=c"]
     assert main(["train", *BASE, *seeds, "--out", str(out)]) == 0
     return out
 
@@ -53,7 +53,10 @@ def test_each_member_has_the_bytes_of_its_seed_and_graph_alone(
 
 
 def test_the_summary_and_config_record_every_members_graph(mixed: Path, weights_file: Path) -> None:
+    """Listed in the population's order, not the order the graphs were set in (11's
+    before 3's in ``mixed``'s command)."""
     summary = json.loads((mixed / "summary.json").read_text())
+    assert list(summary["seed_weights"]) == ["3", "11"]
     assert summary["weights"] == {"red": 1.0, "blue": 2.0}  # graph b
     assert summary["seed_weights"] == {
         "3": {"red": 2.0, "blue": 1.0},

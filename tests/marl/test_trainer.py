@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from relnet_marl.config import TrainConfig
-from relnet_marl.run.session import load_trainer, new_run
+from relnet_marl.run.session import load_trainer, new_run, open_or_resume
 from relnet_marl.trainer import Trainer
 
 
@@ -270,6 +270,40 @@ def test_tensorboard_scalars_match_the_metrics(tmp_path) -> None:
         assert value == pytest.approx(expected)
     for tag in ("train/red", "train/blue", "train/loss"):
         assert [e.step for e in events.Scalars(tag)] == list(range(1, 13))
+
+
+def _scalars(run_dir) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir / "tensorboard"))
+    events.Reload()
+    return {
+        tag: [(e.step, e.value) for e in events.Scalars(tag)] for tag in events.Tags()["scalars"]
+    }
+
+
+def test_a_resumed_run_logs_each_episode_to_tensorboard_once(tmp_path, monkeypatch) -> None:
+    """Stopped after episode 6, resumed from the checkpoint after 4: every tag holds each
+    episode once, with the uninterrupted run's values (the events after the checkpoint are
+    dropped, the checkpoint's own kept)."""
+    pytest.importorskip("tensorboard")
+    config = _config(run__checkpoint_every=4)
+    new_run(Trainer(config), tmp_path / "reference").train()
+    trainer = Trainer(config)
+    original = trainer.train_episode
+
+    def stop_after_six():
+        if trainer.episode == 6:
+            raise KeyboardInterrupt
+        return original()
+
+    monkeypatch.setattr(trainer, "train_episode", stop_after_six)
+    with pytest.raises(KeyboardInterrupt):
+        new_run(trainer, tmp_path / "resumed").train()
+    open_or_resume(config, tmp_path / "resumed").train()
+    resumed, reference = _scalars(tmp_path / "resumed"), _scalars(tmp_path / "reference")
+    assert resumed == reference
+    assert [step for step, _ in resumed["train/red"]] == list(range(1, 13))
 
 
 def test_no_tensorboard_events_when_it_is_off(tmp_path) -> None:

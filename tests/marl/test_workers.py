@@ -209,6 +209,18 @@ def test_splits_and_merges() -> None:
     assert merged["failed"] == {"1": "nan"}
 
 
+def test_splits_and_merges_keep_the_configs_order_and_zeros() -> None:
+    """Seeds out of order stay in the config's order; failed seeds 2 and 10 are listed as
+    one process lists them (by number, not as text); a final return of exactly 0.0 is a
+    return like any other, not a failed seed."""
+    assert split_seeds([9, 3, 5], 2) == [(9, 3), (5,)]
+    a = {"seeds": [10, 11], "failed": {"10": "nan"}, "final": {"red": {"per_seed": [None, 0.0]}}}
+    b = {"seeds": [3, 2], "failed": {"2": "nan"}, "final": {"red": {"per_seed": [3.0, None]}}}
+    merged = summary.merge([a, b])
+    assert list(merged["failed"]) == ["2", "10"]
+    assert merged["final"]["red"]["mean"] == 1.5
+
+
 def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--workers", "4", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]

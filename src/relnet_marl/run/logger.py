@@ -15,7 +15,7 @@ class RunLogger:
 
     ``resume_at``: the metrics files' lengths at the checkpoint the run resumed from
     (``checkpoint.pt``'s ``metrics_bytes``); the rows after it are cut. ``episode``: the
-    episode the run resumes at, from which TensorBoard drops its later events.
+    episode the run resumes at (its checkpoint's); TensorBoard drops the events after it.
     """
 
     def __init__(
@@ -34,10 +34,10 @@ class RunLogger:
         if tensorboard and importlib.util.find_spec("tensorboard") is not None:
             from torch.utils.tensorboard import SummaryWriter
 
-            # purge_step: a resumed run drops the events logged after its checkpoint.
-            self._tb = SummaryWriter(
-                str(run_dir / "tensorboard"), purge_step=episode if resume_at is not None else None
-            )
+            # purge_step: a resumed run drops the events logged after its checkpoint, from
+            # step episode + 1 on (step N is episode N's: the checkpoint's own stays).
+            purge = episode + 1 if resume_at is not None else None
+            self._tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge)
 
     def episode(self, record: EpisodeRecord) -> None:
         """The episode's metrics row of every seed (and its means in TensorBoard)."""
