@@ -128,11 +128,11 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
     for run in runs:
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
-        floor = next((o for o in run["overrides"] if o.startswith("exploration.eps_end=")), "")
-        floor = f", floor {floor.partition('=')[2]}" if floor else ""
-        label = (
-            f"{run['algo'].upper()}, {run['episodes']} episodes ({len(run['seeds'])} seeds{floor})"
-        )
+        said = dict(o.partition("=")[::2] for o in run["overrides"])
+        floor = f", floor {said['exploration.eps_end']}" if "exploration.eps_end" in said else ""
+        kind = f", {said['exploration.kind']}" if "exploration.kind" in said else ""
+        seeds = f"{len(run['seeds'])} seeds{floor}{kind}"
+        label = f"{run['algo'].upper()}, {run['episodes']} episodes ({seeds})"
         (line,) = ax.plot(c["episode"], mean, label=label)
         if "per_seed" in c:  # each seed thin: with few seeds a 95% band says little
             for curve in c["per_seed"]:
@@ -175,13 +175,17 @@ def markdown(results: dict[str, Any]) -> str:
 
 
 def merged(path: Path, runs: list[dict[str, Any]], eval_episodes: int) -> dict[str, Any]:
-    """The results file's runs with these in place of any of the same task, algorithm and
-    budget (so one task can be rerun or run longer without rerunning the others)."""
+    """The results file's runs with these in place of any of the same task, algorithm,
+    budget and settings (so one task can be rerun, run longer or with other settings
+    without rerunning the others)."""
+
+    def key(run: dict[str, Any]) -> tuple:
+        return run["task"], run["algo"], run["episodes"], tuple(run["overrides"])
+
     keep = []
     if path.exists():
-        new = {(r["task"], r["algo"], r["episodes"]) for r in runs}
-        old = json.loads(path.read_text())["runs"]
-        keep = [r for r in old if (r["task"], r["algo"], r["episodes"]) not in new]
+        new = {key(r) for r in runs}
+        keep = [r for r in json.loads(path.read_text())["runs"] if key(r) not in new]
     order = list(TASKS)
     ranked = sorted(keep + runs, key=lambda r: (order.index(r["task"]), r["episodes"], r["algo"]))
     return {"eval_episodes": eval_episodes, "runs": ranked}

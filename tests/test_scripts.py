@@ -46,3 +46,23 @@ def test_every_hand_bug_is_one_line_of_the_code_as_it_is(monkeypatch: pytest.Mon
         if (ROOT / "src" / path).read_text().count(old) != 1
     ]
     assert not stale, stale
+
+
+def test_a_benchmark_row_is_replaced_only_by_a_run_of_the_same_settings(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmarks/standard.py --merge: a rerun replaces its own row; a run with another
+    setting (the same task, algorithm and budget) is a row of its own beside it."""
+    import json
+
+    monkeypatch.syspath_prepend(str(ROOT))
+    from benchmarks.standard import merged
+
+    def run(value: float, *overrides: str) -> dict:
+        row = {"task": "lbf-5x5", "algo": "vdn", "episodes": 1000, "overrides": list(overrides)}
+        return {**row, "value": value}
+
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"runs": [run(1.0), run(2.0, "exploration.kind=boltzmann")]}))
+    rows = merged(path, [run(3.0, "exploration.kind=boltzmann")], 20)["runs"]
+    assert sorted(r["value"] for r in rows) == [1.0, 3.0]
