@@ -395,6 +395,16 @@ BUGS: list[tuple] = [
         "k: v for k, v in legacy.items() if v and (accepted is None or k in accepted)",
         ["tests/marl/test_config.py::test_an_old_config_keeps_its_explicit_false"],
     ),
+    (
+        "a local job given up after MAX_RETRIES - 1 reruns instead of MAX_RETRIES",
+        "relnet_marl/workers.py",
+        "                    if retries[key] > MAX_RETRIES:",
+        "                    if retries[key] >= MAX_RETRIES:",
+        [
+            "tests/marl/test_workers.py::"
+            "test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_more"
+        ],
+    ),
 ]
 
 

@@ -221,6 +221,22 @@ def test_splits_and_merges_keep_the_configs_order_and_zeros() -> None:
     assert merged["final"]["red"]["mean"] == 1.5
 
 
+def test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_more(
+    tmp_path,
+) -> None:
+    from relnet_marl.workers import MAX_RETRIES, run_jobs
+    from tests.dying_job import die_then_finish
+
+    lines: list[str] = []
+    survives = (die_then_finish, (str(tmp_path / "survives"), MAX_RETRIES))
+    dies = (die_then_finish, (str(tmp_path / "dies"), MAX_RETRIES + 1))
+    results, errors = run_jobs({"survives": survives}, 1, lines.append)
+    assert (results, errors) == ({"survives": f"finished after {MAX_RETRIES} deaths"}, {})
+    results, errors = run_jobs({"dies": dies}, 1, lines.append)
+    assert (results, errors) == ({}, {"dies": f"worker process died {MAX_RETRIES + 1} times"})
+    assert lines[-1] == f"dies: FAILED (worker process died {MAX_RETRIES + 1} times)"
+
+
 def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--workers", "4", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]

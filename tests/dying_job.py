@@ -1,0 +1,21 @@
+"""A job for worker-pool tests that kills its own process a given number of times.
+
+A module of its own, importing nothing heavy: each death costs a fresh spawned worker,
+which imports only this to run the job again.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+
+def die_then_finish(counter: str, deaths: int) -> str:
+    """Count this attempt in ``counter``; die (as a SIGKILLed worker would) until
+    ``deaths`` attempts have died, then finish."""
+    path = Path(counter)
+    attempt = int(path.read_text()) if path.exists() else 0
+    path.write_text(str(attempt + 1))
+    if attempt < deaths:
+        os._exit(1)
+    return f"finished after {attempt} deaths"
