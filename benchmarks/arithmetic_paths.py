@@ -147,18 +147,26 @@ def committed(claim: str, path: str) -> Final | None:
     return record["final"] if record["numerics"]["mode"] == "portable" else None
 
 
-def train(claim: str, path: str) -> tuple[Final, float]:
-    """One claim's run under one path, in a fresh process; its final rewards and wall time."""
+def train(claim: str, path: str, runs: Path | None = None) -> tuple[Final, float]:
+    """One claim's run under one path, in a fresh process; its final rewards and wall time.
+
+    With ``runs``, the run lives in ``runs/<claim>/<path>``: a finished one is read back,
+    a stopped one resumed from its last checkpoint (a cell takes up to two hours of a
+    core, longer than a session may last); its wall time is then this process's share."""
     argv, _, _ = CLAIMS[claim]
     env = {k: v for k, v in os.environ.items() if k not in numerics.PORTABLE_ENV}
     env.update(PATHS[path])
     with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) if runs is None else runs / claim / path
         command = [sys.executable, "-m", "relnet_marl.cli", "train", *argv]
         command += ["--set", "run.numerics=native", "--workers", "1", "--no-progress"]
+        command += ["--out", str(out)]
         start = time.perf_counter()
-        subprocess.run([*command, "--out", tmp], env=env, check=True, capture_output=True)
+        if not (out / "summary.json").exists():
+            resume = ["--resume"] if (out / "config.json").exists() else []
+            subprocess.run([*command, *resume], env=env, check=True, capture_output=True)
         wall = time.perf_counter() - start
-        summary = json.loads((Path(tmp) / "summary.json").read_text())
+        summary = json.loads((out / "summary.json").read_text())
     return summary["final"], wall
 
 
@@ -168,6 +176,9 @@ def main() -> None:
     parser.add_argument("--paths", nargs="*", default=list(PATHS), choices=list(PATHS))
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--out", default=str(ROOT / "results" / "numerics"))
+    parser.add_argument(
+        "--runs", type=Path, help="keep the run directories here, resuming stopped ones"
+    )
     parser.add_argument(
         "--rerun", action="store_true", help="train portable runs the results commit as well"
     )
@@ -203,7 +214,7 @@ def main() -> None:
         else:
             measure(claim, path, final, None)
     with ThreadPoolExecutor(args.jobs) as pool:  # each job is its own process
-        jobs = {pool.submit(train, *cp): cp for cp in todo}
+        jobs = {pool.submit(train, *cp, args.runs): cp for cp in todo}
         for done in as_completed(jobs):  # recorded as each ends: a stopped sweep keeps them
             measure(*jobs[done], *done.result())
     path_json.write_text(json.dumps(record, indent=1) + "\n")

@@ -405,6 +405,43 @@ BUGS: list[tuple] = [
             "test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_more"
         ],
     ),
+    (
+        "--train-every's trained grid starts at each axis's second value, not its first",
+        "relnet_marl/sweep.py",
+        "kept = [range(0, n, every) for n in shape]",
+        "kept = [range(every - 1, n, every) for n in shape]",
+        [
+            "tests/cli/test_sweep.py::test_train_every_trains_a_coarser_grid_under_the_full_solver_map"
+        ],
+    ),
+    (
+        "a sweep's --set overrides never reach its trained runs",
+        "relnet_marl/cli.py",
+        "    _apply_sets(config, args.set)\n    gamma =",
+        "    gamma =",
+        [
+            "tests/cli/test_sweep.py::test_train_every_trains_a_coarser_grid_under_the_full_solver_map"
+        ],
+    ),
+    (
+        "the cannot-hold note printed by every run of a process, not once",
+        "relnet_marl/numerics.py",
+        "@functools.cache  # once per process\n",
+        "",
+        [
+            "tests/marl/test_numerics.py::"
+            "test_where_portable_cannot_hold_one_note_says_why_and_what_still_holds"
+        ],
+    ),
+    (
+        "run.threads ignored: every run on one torch thread",
+        "relnet_marl/trainer.py",
+        "torch.set_num_threads(config.run.threads)",
+        "torch.set_num_threads(1)",
+        [
+            "tests/marl/test_config.py::test_explicit_falsy_values_reach_config_json_and_change_the_run"
+        ],
+    ),
 ]
 
 

@@ -384,6 +384,14 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     _add_training_check(
         sweep, "--train", "train every point (one population, --out/population), count its seeds"
     )
+    sweep.add_argument(
+        "--train-every",
+        type=int,
+        default=1,
+        metavar="K",
+        help="with --train: train every K-th value of each swept axis (from its first), the"
+        " solver still at every point",
+    )
 
 
 def _add_training_check(parser: argparse.ArgumentParser, flag: str, text: str) -> None:
@@ -396,6 +404,13 @@ def _add_training_check(parser: argparse.ArgumentParser, flag: str, text: str) -
     parser.add_argument("--episodes", type=int, help="budget (default: the preset's)")
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--address", help="a running Ray cluster's address (--backend ray)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key of the trained runs (repeatable), e.g. run.numerics=native",
+    )
 
 
 def _add_design(sub: argparse._SubParsersAction) -> None:
@@ -499,12 +514,17 @@ def _train_config(args: argparse.Namespace) -> TrainConfig:
         config.set("run.seeds", _seeds(args.seeds))
     if args.freeze:
         config.set("run.freeze", ",".join(args.freeze))
-    for item in args.set:
+    _apply_sets(config, args.set)
+    return config
+
+
+def _apply_sets(config: TrainConfig, items: list[str]) -> None:
+    """``--set KEY=VALUE`` overrides, in the order given."""
+    for item in items:
         key, sep, value = item.partition("=")
         if not sep:
             raise UsageError(f"--set expects KEY=VALUE, got {item!r}")
         config.set(key.strip(), value.strip())
-    return config
 
 
 def _format_final(summary: dict) -> str:
@@ -706,10 +726,11 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
         graph = resolve_graph(args.graph).for_agents(core.agents)
         base = dict(zip(core.agents, graph.weights().tolist(), strict=True))
     axes, points = sweep.weight_grid(core.agents, base, args.weight)
+    trained = sweep.trained_points(axes, args.train_every)
     result = sweep.sweep(enumerate_states(core), points, gamma)
     if args.train:
         out = Path(args.out)
-        sweep.train_points(result, config, out, lambda c, d: _train_resumable(args, c, d))
+        sweep.train_points(result, config, out, lambda c, d: _train_resumable(args, c, d), trained)
     print("\n".join(sweep.summary_lines(result)))
     if args.out:
         sweep.write(Path(args.out), result, axes)
@@ -782,6 +803,7 @@ def _checked_world(args: argparse.Namespace, flag: str) -> tuple[TrainConfig, fl
         config.env = _env_config(args)
         config.run.seeds = seeds
     config.run.episodes = args.episodes or config.run.episodes
+    _apply_sets(config, args.set)
     gamma = resolve_config(config).learner.gamma if args.gamma is None else args.gamma
     return config, gamma
 

@@ -169,35 +169,55 @@ def member_seeds(seeds: Sequence[int], n_points: int) -> list[list[int]]:
     return [[k * stride + s for s in seeds] for k in range(n_points)]
 
 
+def trained_points(axes: Sequence[Axis], every: int) -> list[int]:
+    """The indices of the grid points ``--train-every K`` trains: every K-th value along
+    each swept axis, starting at its first (its last too when K divides N - 1), so a
+    fine solver map carries a coarser trained grid."""
+    if every < 1:
+        raise SweepError(f"--train-every must be at least 1, got {every}")
+    shape = [len(a.values) for a in axes]
+    kept = [range(0, n, every) for n in shape]
+    return [int(np.ravel_multi_index(ix, shape)) for ix in itertools.product(*kept)]
+
+
 def train_points(
     result: dict[str, Any],
     base: TrainConfig,
     out_dir: Path,
     train: Callable[[TrainConfig, Path], Mapping[str, Any]],
+    points: Sequence[int] | None = None,
 ) -> None:
-    """Train every point in one population, ``out_dir/population``: each point's seeds
-    (``member_seeds``) carry a graph of its weights (``reward.seed_graphs``), so the
-    points train in one batched computation, split over workers or a Ray cluster like any
-    population, each member's numbers those of its seed and graph alone. A finished
-    population is kept, a partial one resumed by ``train``. Each point records how many of
-    its seeds end at the solver's optimum there; ``out_dir/graphs/pointK.json`` is its
-    graph, for ``--graph``."""
+    """Train the grid points ``points`` (default every one; indices into
+    ``result["points"]``) in one population, ``out_dir/population``: each point's seeds
+    (``member_seeds``, in the order given) carry a graph of its weights
+    (``reward.seed_graphs``), so the points train in one batched computation, split over
+    workers or a Ray cluster like any population, each member's numbers those of its seed
+    and graph alone. A finished population is kept, a partial one resumed by ``train``.
+    Each trained point records how many of its seeds end at the solver's optimum there;
+    ``out_dir/graphs/pointK.json`` is point K's graph, for ``--graph``."""
     agents = result["agents"]
+    ks = list(range(len(result["points"])) if points is None else points)
+    rows = [result["points"][k] for k in ks]
     graphs = [  # all of them first: a weight no graph can carry is refused before training
         graph_with_weights(agents, [row["weights"][a] for a in agents], f"point {k}")
-        for k, row in enumerate(result["points"])
+        for k, row in zip(ks, rows, strict=True)
     ]
     (out_dir / "graphs").mkdir(parents=True, exist_ok=True)
     members = member_seeds(base.run.seeds, len(graphs))
     config = copy.deepcopy(base)
     config.run.seeds = tuple(seed for seeds in members for seed in seeds)
     config.reward.seed_graphs = {}
-    for k, (seeds, graph) in enumerate(zip(members, graphs, strict=True)):
+    for k, seeds, graph in zip(ks, members, graphs, strict=True):
         write_atomic(out_dir / "graphs" / f"point{k}.json", json_bytes(graph.to_dict()))
         config.reward.seed_graphs |= {str(seed): graph.to_dict() for seed in seeds}
     summary = train(config, out_dir / "population")
-    for row, seeds in zip(result["points"], members, strict=True):
+    for row, seeds in zip(rows, members, strict=True):
         row["trained"] = at_optimum(summary, row["outcomes"], agents, seeds) | {"seed_ids": seeds}
+
+
+def _trained(result: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The points that were trained (all, some, or none)."""
+    return [row for row in result["points"] if "trained" in row]
 
 
 def _label(region: Mapping[str, Any]) -> str:
@@ -209,7 +229,7 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
     agents = result["agents"]
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
-    trained = "trained" in result["points"][0]
+    trained = bool(_trained(result))
     header = [*(f"c_{a}" for a in agents), "team_value", "region", "optima"]
     header += [f"return_{a}" for a in agents]
     w.writerow(header + (["trained_seeds", "trained_at_optimum"] if trained else []))
@@ -219,7 +239,8 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
         value, n_optima = f"{row['team_value']:.9g}", len(row["outcomes"])
         cells = [*weights, value, row["region"], n_optima, *(f"{first[a]:g}" for a in agents)]
         if trained:
-            cells += [row["trained"]["seeds"], row["trained"]["at_optimum"]]
+            t = row.get("trained", {})
+            cells += [t.get("seeds", ""), t.get("at_optimum", "")]
         w.writerow(cells)
     return out.getvalue().encode()
 
@@ -241,10 +262,11 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             ax.plot(x, ys, marker=".", label=agent)
         ax.set_ylabel("optimal return (first optimum)")
         ax.legend(loc="lower right", fontsize=8)
-        if "trained" in result["points"][0]:
-            share = [r["trained"]["at_optimum"] / r["trained"]["seeds"] for r in result["points"]]
+        if trained := _trained(result):
+            xs = [r["weights"][axes[0].agent] for r in trained]
+            share = [r["trained"]["at_optimum"] / r["trained"]["seeds"] for r in trained]
             twin = ax.twinx()
-            twin.plot(x, share, "ks--", ms=4, label="trained: share of seeds at the optimum")
+            twin.plot(xs, share, "ks--", ms=4, label="trained: share of seeds at the optimum")
             twin.set(ylim=(-0.05, 1.05), ylabel="share of seeds at the optimum")
             twin.legend(loc="lower left", fontsize=8)
     else:
@@ -263,17 +285,16 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             interpolation="nearest",
         )
         ax.set_ylabel(f"c_{axes[0].agent}")
-        if "trained" in result["points"][0]:
-            for row in result["points"]:
-                t = row["trained"]
-                ax.text(
-                    row["weights"][axes[1].agent],
-                    row["weights"][axes[0].agent],
-                    f"{t['at_optimum']}/{t['seeds']}",
-                    ha="center",
-                    va="center",
-                    fontsize=6,
-                )
+        for row in _trained(result):
+            t = row["trained"]
+            ax.text(
+                row["weights"][axes[1].agent],
+                row["weights"][axes[0].agent],
+                f"{t['at_optimum']}/{t['seeds']}",
+                ha="center",
+                va="center",
+                fontsize=6,
+            )
     ax.set_xlabel(f"c_{axes[-1].agent}")
     handles = [
         plt.Rectangle((0, 0), 1, 1, color=cmap(r["region"] % cmap.N), alpha=0.7) for r in regions
@@ -301,9 +322,9 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
     ]
     for region, n in zip(result["regions"], counts, strict=True):
         lines.append(f"  region {region['region']} ({n} points): {_label(region)}")
-    if "trained" in result["points"][0]:
+    if trained := _trained(result):
         lines.append("trained: seeds at the solver's optimum, per point")
-        for row in result["points"]:
+        for row in trained:
             weights = " ".join(f"{a}={c:g}" for a, c in row["weights"].items())
             t = row["trained"]
             lines.append(f"  {weights}: {t['at_optimum']} of {t['seeds']}")

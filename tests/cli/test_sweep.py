@@ -136,3 +136,40 @@ def test_a_trained_sweep_refuses_what_it_cannot_train_in_one_line(tmp_path, caps
     assert err.count("\n") == 1
     assert "red's weight 3 is not a relational graph's" in err
     assert not (out / "population").exists()
+
+
+def test_train_every_trains_a_coarser_grid_under_the_full_solver_map(tmp_path, capsys) -> None:
+    """``--train-every 2`` on a 3 x 3 grid trains its four corners, each with its own
+    seeds and graph; the solver still answers at all nine points, and the untrained
+    points carry no trained count (nor a graph file). ``--set`` reaches the trained runs."""
+    out = tmp_path / "s"
+    argv = ["sweep", "--env", "switch", "--n-agents", "2"]
+    argv += ["--weight", "red=0.5:2:3", "--weight", "blue=0.5:2:3", "--train-every", "2"]
+    argv += ["--train", "--seeds", "1", "--episodes", "20", "--out", str(out)]
+    argv += ["--set", "learner.lr=0.0025"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    result = json.loads((out / "sweep.json").read_text())
+    config = json.loads((out / "population" / "config.json").read_text())
+    assert len(result["points"]) == 9
+    corners = [0, 2, 6, 8]
+    assert [k for k, row in enumerate(result["points"]) if "trained" in row] == corners
+    assert config["run"]["seeds"] == [0, 1, 2, 3]
+    assert config["learner"]["lr"] == 0.0025
+    assert sorted(p.name for p in (out / "graphs").iterdir()) == [f"point{k}.json" for k in corners]
+    for seed, k in enumerate(corners):
+        row = result["points"][k]
+        assert row["trained"]["seed_ids"] == [seed]
+        graph = config["reward"]["seed_graphs"][str(seed)]
+        weights = {a: sum(w for _, dst, w in graph["edges"] if dst == a) for a in AGENTS}
+        assert weights == pytest.approx(row["weights"])
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [r["trained_seeds"] for r in rows] == ["1", "", "1", "", "", "", "1", "", "1"]
+
+
+def test_train_every_below_one_is_refused_in_one_line(capsys) -> None:
+    argv = ["sweep", "--env", "switch", "--n-agents", "2", "--weight", "red=0:1:3"]
+    assert main([*argv, "--train-every", "0"]) == 2
+    assert (
+        capsys.readouterr().err.strip() == "relnet: error: --train-every must be at least 1, got 0"
+    )

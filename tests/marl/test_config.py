@@ -107,9 +107,23 @@ def test_explicit_values_survive_resolution() -> None:
     assert resolved.run.workers is None
 
 
-def test_explicit_falsy_values_reach_config_json_and_change_the_run(tmp_path: Path) -> None:
+@pytest.fixture
+def torch_threads():
+    """The process's torch thread count put back after the test (a Trainer sets it)."""
+    before = torch.get_num_threads()
+    yield
+    torch.set_num_threads(before)
+
+
+def test_explicit_falsy_values_reach_config_json_and_change_the_run(
+    tmp_path: Path, torch_threads
+) -> None:
     config = _explicit()
     trainer = Trainer(config)
+    # run.threads 2 reached torch; then one thread, as two spin against the other test
+    # worker's core (13 s against 3 s for these three episodes)
+    assert torch.get_num_threads() == 2
+    torch.set_num_threads(1)
     initial = trainer.learner.net.flat_P.detach().clone()
     obs_dim = trainer.env.obs_dim
     new_run(trainer, tmp_path).train()

@@ -101,6 +101,62 @@ def test_a_process_that_already_computed_is_refused_in_one_line() -> None:
         assert printed.count("\n") == 1
 
 
+HOLDING = {"aten": "AVX2", "mkl": "COMPATIBLE", "torch": "2.13.0", "machine": "x86_64"}
+
+
+@pytest.fixture
+def machine(monkeypatch: pytest.MonkeyPatch):
+    """``ensure("portable")`` on a machine described by the test: ``active()`` reports
+    ``state`` and ``/proc/cpuinfo`` says AVX2 or not; the process's own arithmetic is left
+    alone, and the once-per-process note is forgotten before and after."""
+
+    def describe(avx2: bool = True, **state: str | None) -> None:
+        monkeypatch.setattr(numerics, "request", lambda mode: None)
+        monkeypatch.setattr(numerics, "active", lambda: {**HOLDING, **state})
+        monkeypatch.setattr(numerics, "_has_avx2", lambda: avx2)
+
+    numerics._note.cache_clear()
+    yield describe
+    numerics._note.cache_clear()
+
+
+@pytest.mark.parametrize(
+    ("state", "avx2", "why"),
+    [
+        ({"machine": "aarch64", "aten": "DEFAULT"}, True, "this is not an x86-64 CPU (aarch64)"),
+        ({"mkl": None}, True, "this torch build has no MKL"),
+        ({"aten": "DEFAULT", "mkl": "AUTO"}, False, "this CPU has no AVX2"),
+    ],
+)
+def test_where_portable_cannot_hold_one_note_says_why_and_what_still_holds(
+    machine, capsys, state: dict, avx2: bool, why: str
+) -> None:
+    """Not refused (the kernels it reports are not the pinned ones, which would refuse on
+    a machine where portable holds): one line naming the reason, and what is guaranteed."""
+    machine(avx2=avx2, **state)
+    assert numerics.ensure("portable") == {**HOLDING, **state}
+    numerics.ensure("portable")  # a second run in the process: no second note
+    assert capsys.readouterr().err == (
+        f"relnet: note: run.numerics=portable cannot hold: {why}; a run's numbers are the"
+        " same on this machine for the same config and seeds, not across machines\n"
+    )
+
+
+def test_another_torch_release_is_noted_and_portable_still_applied(machine, capsys) -> None:
+    machine(torch="2.14.0")
+    assert numerics.ensure("portable")["torch"] == "2.14.0"
+    err = capsys.readouterr().err
+    assert err.startswith("relnet: note: torch 2.14.0: portable numerics give the same numbers")
+    assert "committed with torch 2.13.0" in err
+    assert err.count("\n") == 1
+
+
+def test_where_portable_holds_nothing_is_said(machine, capsys) -> None:
+    machine()
+    assert numerics.ensure("portable") == HOLDING
+    assert capsys.readouterr().err == ""
+
+
 @needs_portable
 @pytest.mark.parametrize(
     "run_id",
@@ -138,13 +194,14 @@ def test_worker_processes_compute_in_portable_numerics(tmp_path: Path) -> None:
 @needs_portable
 def test_native_numerics_are_other_arithmetic(tmp_path: Path) -> None:
     """The pin is what makes the digests: the same run on the machine's own kernels gives
-    other bytes (the test above would fail if relnet left the kernels alone)."""
+    other bytes (the test above would fail if relnet left the kernels alone). Seed 0
+    alone: a VDN member's bytes do not depend on the population it shares."""
     run = RUNS["switch2-b"]
-    digests = relnet_digests(
-        run["command"], tmp_path / "run", clean_env(), "--set", "run.numerics=native"
-    )
-    assert digests.keys() == run["metrics_sha256"].keys()
-    assert digests != run["metrics_sha256"]
+    native = ["--seeds", "1", "--set", "run.numerics=native"]
+    digests = relnet_digests(run["command"], tmp_path / "run", clean_env(), *native)
+    (first, recorded), *_ = run["metrics_sha256"].items()
+    assert list(digests) == [first]
+    assert digests[first] != recorded
 
 
 @pytest.fixture
