@@ -442,6 +442,20 @@ BUGS: list[tuple] = [
             "tests/marl/test_config.py::test_explicit_falsy_values_reach_config_json_and_change_the_run"
         ],
     ),
+    (
+        "a split run's merged summary lists its agents by name, not in the env's order",
+        "relnet_marl/run/summary.py",
+        '    agents = list(summaries[0]["final"])',
+        '    agents = sorted(summaries[0]["final"])',
+        ["tests/marl/test_workers.py::test_a_merged_summary_lists_agents_in_the_envs_order"],
+    ),
+    (
+        "a run split over workers never warns that its return was still rising",
+        "relnet_marl/cli.py",
+        '        _warn_if_rising(out, list(summary["final"]))\n',
+        "",
+        ["tests/marl/test_stats.py::test_relnet_train_prints_the_warning_for_its_run"],
+    ),
 ]
 
 

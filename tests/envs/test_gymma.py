@@ -180,11 +180,12 @@ gymnasium.register("ManyAgents-v0", entry_point=ManyAgents)
 
 def test_eleven_agents_keep_the_envs_order_everywhere(tmp_path, capsys) -> None:
     """Summary, metrics columns and eval's table list agents in the env's order, not by
-    name (``agent_10`` would come before ``agent_2``)."""
+    name (``agent_10`` would come before ``agent_2``); a split run's merged summary too
+    (``test_workers``: the merge keeps its parts' agent order)."""
     agents = [f"agent_{i}" for i in range(11)]
     out = tmp_path / "run"
     argv = ["train", "--env", "tests.envs.test_gymma:ManyAgents-v0", "--seeds", "2", "--episodes"]
-    assert main([*argv, "2", "--no-progress", "--workers", "2", "--out", str(out)]) == 0
+    assert main([*argv, "2", "--no-progress", "--workers", "1", "--out", str(out)]) == 0
     assert list(json.loads((out / "summary.json").read_text())["final"]) == agents
     header = (out / "metrics_seed1.csv").read_text().splitlines()[0].split(",")
     assert header[1:12] == [f"train_{a}" for a in agents]

@@ -191,6 +191,7 @@ def test_worker_processes_compute_in_portable_numerics(tmp_path: Path) -> None:
     assert relnet_digests(command, tmp_path / "run", clean_env()) == run["metrics_sha256"]
 
 
+@pytest.mark.slow  # a fact about this machine's kernels more than a regression guard
 @needs_portable
 def test_native_numerics_are_other_arithmetic(tmp_path: Path) -> None:
     """The pin is what makes the digests: the same run on the machine's own kernels gives

@@ -141,10 +141,21 @@ def test_the_run_directory_check_reads_every_seeds_team_return(tmp_path) -> None
     assert rising_at_end(tmp_path, agents) is None
 
 
+def _split_in_process(config, run_dir, *args, **kwargs) -> dict:
+    """``train_split`` without its worker processes (their start-up is the test's cost;
+    the split itself is ``test_workers``'): the whole population here, as the split's
+    top level would hold it."""
+    from relnet_marl.run.session import train
+
+    return train(config, run_dir)
+
+
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_relnet_train_prints_the_warning_for_its_run(tmp_path, capsys, monkeypatch, workers):
-    """The CLI asks about the run it just wrote (one process or split over workers)."""
+    """The CLI asks about the run it just wrote (one process or split over workers: each
+    path has its own call)."""
     import relnet_marl.report
+    import relnet_marl.workers
 
     asked = []
 
@@ -153,6 +164,7 @@ def test_relnet_train_prints_the_warning_for_its_run(tmp_path, capsys, monkeypat
         return "still rising (a test)"
 
     monkeypatch.setattr(relnet_marl.report, "rising_at_end", rising)
+    monkeypatch.setattr(relnet_marl.workers, "train_split", _split_in_process)
     out = tmp_path / "run"
     argv = ["train", "--seeds", "2", "--episodes", "2", "--workers", workers, "--no-progress"]
     assert main([*argv, "--out", str(out)]) == 0

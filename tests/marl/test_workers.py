@@ -221,6 +221,14 @@ def test_splits_and_merges_keep_the_configs_order_and_zeros() -> None:
     assert merged["final"]["red"]["mean"] == 1.5
 
 
+def test_a_merged_summary_lists_agents_in_the_envs_order() -> None:
+    """Eleven agents, whose names sort otherwise (``agent_10`` before ``agent_2``)."""
+    agents = [f"agent_{i}" for i in range(11)]
+    part = {"seeds": [0], "failed": {}, "final": {a: {"per_seed": [1.0]} for a in agents}}
+    merged = summary.merge([part, {**part, "seeds": [1]}])
+    assert list(merged["final"]) == agents
+
+
 def test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_more(
     tmp_path,
 ) -> None:
