@@ -456,6 +456,34 @@ BUGS: list[tuple] = [
         "",
         ["tests/marl/test_stats.py::test_relnet_train_prints_the_warning_for_its_run"],
     ),
+    (
+        "a merged population's members initialised from their member ids, not their streams",
+        "relnet_marl/trainer.py",
+        "init = seed_generators(self.stream_seeds, INIT)",
+        "init = seed_generators(self.seeds, INIT)",
+        ["tests/marl/test_merge.py::test_each_member_of_a_merged_population_is_its_separate_run"],
+    ),
+    (
+        "a split checkpoint's Adam moments cut by rows of seeds x agents, not by seeds",
+        "relnet_marl/networks.py",
+        "view.view(self.n_seeds, -1)[list(members)].reshape(-1)",
+        "view[list(members)].reshape(-1)",
+        ["tests/marl/test_merge.py::test_each_member_of_a_merged_population_is_its_separate_run"],
+    ),
+    (
+        "runs grouped for merging by their whole config, graph included (nothing merges)",
+        "relnet_marl/merge.py",
+        '    del resolved["reward"]["graph"]\n',
+        "",
+        ["tests/marl/test_merge.py::test_only_runs_that_differ_in_their_graph_alone_are_merged"],
+    ),
+    (
+        "one experiment's unwritable run directory fails its whole merged population",
+        "relnet_marl/merge.py",
+        "        except OSError as exc:",
+        "        except FileNotFoundError as exc:",
+        ["tests/cli/test_reproduce.py::test_a_failing_experiment_does_not_stop_the_others"],
+    ),
 ]
 
 

@@ -453,6 +453,13 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--episodes", type=int, help="override every budget (previews, smoke tests)")
     rep.add_argument("--list", action="store_true", help="list the experiments and exit")
     rep.add_argument(
+        "--no-merge",
+        dest="merged",
+        action="store_false",
+        help="train each experiment as its own population (default: those that differ only"
+        " in their graph train as one, each run directory the same bytes)",
+    )
+    rep.add_argument(
         "--check",
         metavar="DIR",
         help="compare a finished reproduction in DIR with --against (bytes where both ran"
@@ -854,6 +861,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         backend=args.backend,
         address=args.address,
         episodes=args.episodes,
+        merged=args.merged,
     )
     print((Path(args.out) / "results.md").read_text())
     failed = [o for o in outcomes if o.status == "failed"]

@@ -211,6 +211,12 @@ class RunConfig:
     """Training episodes per seed; unset means the env's default budget."""
     seeds: tuple[int, ...] = (0,)
     """The population: one independent run per seed, trained together."""
+    stream_seeds: dict[str, int] = field(default_factory=dict)
+    """Members (seed as text) that draw another seed's random streams (initial weights,
+    exploration, replay picks, env resets, tests, evaluations): each such member's
+    numbers are that seed's. Lets one population hold several runs' seeds 0..9 under
+    distinct member ids (``relnet reproduce`` merges experiments that differ only in
+    their graph so, each member's graph in ``reward.seed_graphs``)."""
     test_every: int = 50
     """A greedy test every this many training episodes (and one at the end)."""
     test_episodes: int | None = None
@@ -416,6 +422,15 @@ def _run_checks(config: TrainConfig) -> list[tuple[bool, str]]:
         (
             not (stray := sorted(set(config.reward.seed_graphs) - {str(s) for s in run.seeds})),
             f"reward.seed_graphs names seeds not in run.seeds: {', '.join(stray)}",
+        ),
+        (
+            not (lost := sorted(set(run.stream_seeds) - {str(s) for s in run.seeds})),
+            f"run.stream_seeds names seeds not in run.seeds: {', '.join(lost)}",
+        ),
+        (
+            all(type(v) is int and v >= 0 for v in run.stream_seeds.values()),
+            f"run.stream_seeds: every value must be a seed (a non-negative integer), got"
+            f" {run.stream_seeds}",
         ),
     ]
 

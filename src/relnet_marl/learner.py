@@ -452,16 +452,14 @@ class Learner:
         """Stop updating these agents' networks from now on (``FrozenAgents``)."""
         self.frozen.add(self.net, agents)
 
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "net": self.net.state_dict(),
-            "mixer": self.mixer.state_dict(),
-            "target_net": self.target_net.state_dict(),
-            "target_mixer": self.target_mixer.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "frozen_agents": self.frozen.agents,
-            "reward_stats": None if self.reward_scale is None else self.reward_scale.stats_2S,
-        }
+    def state_dict(self, members: Sequence[int] | None = None) -> dict[str, Any]:
+        """Networks, mixers, Adam's state and the reward statistics; with ``members``
+        (positions in the population), those seeds' alone (``_cut_to_members``)."""
+        parts = ("net", "mixer", "target_net", "target_mixer", "optimizer")
+        state = {part: getattr(self, part).state_dict() for part in parts}
+        state["frozen_agents"] = self.frozen.agents
+        state["reward_stats"] = None if self.reward_scale is None else self.reward_scale.stats_2S
+        return state if members is None else _cut_to_members(state, list(members), self.net)
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         self.net.load_state_dict(state["net"])
@@ -476,3 +474,32 @@ class Learner:
         self.frozen = FrozenAgents()
         if state["frozen_agents"]:
             self.freeze(state["frozen_agents"])
+
+
+def _cut_to_members(
+    state: dict[str, Any], rows: list[int], net: PopulationNetwork
+) -> dict[str, Any]:
+    """A learner's ``state`` as a population of just the seeds at ``rows`` holds it: every
+    parameter and statistic leads with the seed dimension; Adam's moments of parameter 0
+    are the agents' flat buffer (``PopulationNetwork.members_flat``), the rest the mixer's.
+    Indexing copies, so the cut never aliases the live tensors."""
+    optimizer = dict(state["optimizer"])
+    optimizer["state"] = {
+        i: {
+            name: value
+            if name == "step"
+            else (net.members_flat(value, rows) if i == 0 else value[rows])
+            for name, value in moments.items()
+        }
+        for i, moments in optimizer["state"].items()
+    }
+    stats = state["reward_stats"]
+    return {
+        **{
+            part: {k: v[rows] for k, v in state[part].items()}
+            for part in ("net", "mixer", "target_net", "target_mixer")
+        },
+        "optimizer": optimizer,
+        "frozen_agents": state["frozen_agents"],
+        "reward_stats": None if stats is None else stats[:, rows].clone(),
+    }

@@ -175,6 +175,15 @@ class PopulationNetwork(nn.Module):
         """The parameters as fresh views of ``flat_P`` (tracked by autograd when it is)."""
         return self.views(self.flat_P) if self.flat_P.requires_grad else self._wb
 
+    def members_flat(self, flat_P: torch.Tensor, members: Sequence[int]) -> torch.Tensor:
+        """``flat_P`` (or anything laid out like it: Adam's moments) cut to the seeds at
+        positions ``members``, laid out as a population of just them lays it out."""
+        pieces = [
+            view.view(self.n_seeds, -1)[list(members)].reshape(-1) for view in self.views(flat_P)
+        ]
+        used = sum(p.numel() for p in pieces)
+        return torch.cat([*pieces, flat_P.new_zeros(-(-used // _ALIGN) * _ALIGN - used)])
+
     @property
     def n_params(self) -> int:
         """The flat buffer's length: every parameter, padded to a multiple of ``_ALIGN``."""

@@ -7,7 +7,7 @@ seeds and sampling a batch for all seeds are each a few tensor operations.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import torch
@@ -70,13 +70,16 @@ class Replay:
             for name, store in self.data.items()
         }
 
-    def state_dict(self) -> dict[str, Any]:
-        """Positions and the filled part of every ring (what a bit-identical resume needs)."""
-        filled = int(self.size_S.max())
+    def state_dict(self, members: Sequence[int] | None = None) -> dict[str, Any]:
+        """Positions and the filled part of every ring (what a bit-identical resume needs);
+        with ``members``, those seeds' rings alone."""
+        rows = slice(None) if members is None else list(members)
+        size_S = self.size_S[rows]
+        filled = int(size_S.max())
         return {
-            "pos_S": self.pos_S.clone(),
-            "size_S": self.size_S.clone(),
-            "data": {name: store[:, :filled].clone() for name, store in self.data.items()},
+            "pos_S": self.pos_S[rows].clone(),
+            "size_S": size_S.clone(),
+            "data": {name: store[rows, :filled].clone() for name, store in self.data.items()},
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
@@ -128,12 +131,15 @@ class EpisodeReplay:
         batch["length"] = self.length_SC[rows_S1, idx_SN]
         return batch
 
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self, members: Sequence[int] | None = None) -> dict[str, Any]:
+        """The ring's position and size (one for every seed) and its episodes; with
+        ``members``, those seeds' episodes alone."""
+        rows = slice(None) if members is None else list(members)
         return {
             "pos": self.pos,
             "size": self.size,
-            "length_SC": self.length_SC[:, : self.size].clone(),
-            "data": {name: store[:, : self.size].clone() for name, store in self.data.items()},
+            "length_SC": self.length_SC[rows, : self.size].clone(),
+            "data": {name: store[rows, : self.size].clone() for name, store in self.data.items()},
         }
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:

@@ -1,10 +1,13 @@
 """``relnet reproduce``: run the paper's experiments, locally or on a Ray cluster, then report.
 
-Each experiment is one population (all its seeds train together) in
-``OUT/runs/ID``. A finished run of exactly the requested config and graph (preset,
-seeds and budget) is kept and skipped; an interrupted one resumes from its last
-checkpoint (bit-identical to an uninterrupted run); anything else is trained from
-scratch. One failing experiment does not stop the others: it is listed in the report.
+Each experiment's run is in ``OUT/runs/ID``. Experiments that differ only in their
+graph (the same world, budget and settings) train as one population in
+``OUT/populations/ID+ID...`` (``relnet_marl.merge``), then each is split into its own run
+directory, byte for byte what training it alone writes; ``merged=False`` (``relnet
+reproduce --no-merge``) trains each alone. A finished run of exactly the requested config
+and graph (preset, seeds and budget) is kept and skipped; an interrupted one resumes from
+its last checkpoint (bit-identical to an uninterrupted run); anything else is trained from
+scratch. One failing job does not stop the others: its experiments are listed in the report.
 
 Backends (``relnet_marl.workers.run_in_dirs``)
     ``local`` runs one experiment per process, as many at once as the machine has
@@ -17,10 +20,11 @@ Backends (``relnet_marl.workers.run_in_dirs``)
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from relnet_marl import merge
 from relnet_marl.config import BACKENDS, TrainConfig
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
@@ -53,6 +57,58 @@ def train_local(exp_id: str, seeds: Sequence[int], episodes: int | None, run_dir
     return start
 
 
+def train_merged(
+    ids: Sequence[str], seeds: Sequence[int], episodes: int | None, run_dir: str
+) -> int:
+    """Train the experiments ``ids`` as one population (``merge.merged_config``) into
+    ``run_dir``, resuming it if it was interrupted; returns the episode it resumed from."""
+    config = merge.merged_config([_config(i, seeds, episodes) for i in ids])
+    run = open_or_resume(config, run_dir, "replace")
+    start = run.trainer.episode
+    run.train()
+    return start
+
+
+def _jobs(
+    groups: Sequence[Sequence[str]], out: Path, seeds: list[int], episodes: int | None
+) -> dict[str, tuple]:
+    """``run_in_dirs``'s jobs: an experiment alone into its run directory, a group as one
+    population into ``out/populations/ID+ID...``."""
+    jobs = {}
+    for group in groups:
+        if len(group) == 1:
+            jobs[group[0]] = (train_local, (group[0], seeds, episodes), out / "runs" / group[0])
+        else:
+            name = "+".join(group)
+            jobs[name] = (train_merged, (list(group), seeds, episodes), out / "populations" / name)
+    return jobs
+
+
+def _split_populations(
+    out: Path,
+    groups: Sequence[Sequence[str]],
+    configs: Mapping[str, TrainConfig],
+    job_errors: Mapping[str, str],
+    log: Callable[[str], None],
+) -> dict[str, str]:
+    """Split every trained population into its experiments' run directories; returns
+    each failed experiment's error (its job's, or its own directory's)."""
+    errors = {}
+    for group in groups:
+        key = "+".join(group)
+        if key in job_errors:
+            errors |= {i: job_errors[key] for i in group}
+        elif len(group) > 1:
+            members = [configs[i] for i in group]
+            failed = merge.split(
+                out / "populations" / key, members, [out / "runs" / i for i in group]
+            )
+            for k, msg in failed.items():
+                errors[group[k]] = msg
+                log(f"{group[k]}: FAILED ({msg})")
+    return errors
+
+
 def reproduce(
     ids: Sequence[str] | None = None,
     seeds: Sequence[int] = tuple(range(10)),
@@ -62,10 +118,14 @@ def reproduce(
     workers: int | None = None,
     episodes: int | None = None,
     log: Callable[[str], None] = lambda msg: print(msg, file=sys.stderr),
+    merged: bool = True,
 ) -> list[Outcome]:
     """Run the experiments not yet finished in ``out``, then rebuild its whole report.
 
     ``episodes`` overrides every experiment's budget (for smoke tests and previews).
+    ``merged``: experiments that differ only in their graph train as one population in
+    ``out/populations/ID+ID...`` (``relnet_marl.merge``), each then split into its own
+    run directory with the bytes a separate run writes.
     """
     ids = list(ids) if ids else list(EXPERIMENTS)
     unknown = [i for i in ids if i not in EXPERIMENTS]
@@ -87,14 +147,19 @@ def reproduce(
             log(f"{exp_id}: finished earlier, kept")
         else:
             todo.append(exp_id)
-    # Longest first: the last experiment to start then delays the end the least.
-    todo.sort(key=lambda i: episodes or EXPERIMENTS[i].episodes, reverse=True)
-    if todo:
-        jobs = {i: (train_local, (i, list(seeds), episodes), runs / i) for i in todo}
-        (mode,) = {_config(i, seeds, episodes).run.numerics for i in todo}  # one per pool
+    configs = {i: _config(i, seeds, episodes) for i in todo}
+    groups = merge.groups(configs) if merged else [[i] for i in todo]
+    # Longest first: the last job to start then delays the end the least.
+    groups.sort(key=lambda g: len(g) * (episodes or EXPERIMENTS[g[0]].episodes), reverse=True)
+    if groups:
+        jobs = _jobs(groups, out, list(seeds), episodes)
+        (mode,) = {c.run.numerics for c in configs.values()}  # one per pool
         errors = run_in_dirs(jobs, backend, workers, address, log, mode)
+        errors = _split_populations(out, groups, configs, errors, log)
         outcomes += [
-            Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done") for i in todo
+            Outcome(i, "failed", errors[i]) if i in errors else Outcome(i, "done")
+            for group in groups
+            for i in group
         ]
     build_report(out, errors={o.id: o.error for o in outcomes if o.error})
     return outcomes

@@ -55,9 +55,12 @@ class SeedStreams:
     def _named(self) -> dict[str, list[np.random.Generator]]:
         return {"explore": self.explore, "env": self.env, "test": self.test}
 
-    def state_dict(self) -> dict[str, list[dict[str, Any]]]:
+    def state_dict(self, members: Sequence[int] | None = None) -> dict[str, list[dict[str, Any]]]:
+        """Every stream's position; with ``members``, those seeds' streams alone."""
+        rows = range(len(self.explore)) if members is None else members
         return {
-            name: [rng.bit_generator.state for rng in rngs] for name, rngs in self._named().items()
+            name: [rngs[i].bit_generator.state for i in rows]
+            for name, rngs in self._named().items()
         }
 
     def load_state_dict(self, state: dict[str, list[dict[str, Any]]]) -> None:

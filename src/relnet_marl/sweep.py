@@ -37,6 +37,7 @@ from relnet_envs.solver import JointModel, solve
 from relnet_marl.config import TrainConfig
 from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import graph_with_weights
+from relnet_marl.merge import member_seeds
 from relnet_marl.run.directory import json_bytes, write_atomic
 from relnet_marl.stats import is_one_of
 
@@ -159,14 +160,6 @@ def at_optimum(
     finals = {a: [summary["final"][a]["per_seed"][i] for i in rows] for a in agents}
     holds = is_one_of(finals, outcomes).tolist()
     return {"seeds": len(holds), "at_optimum": sum(holds), "per_seed": holds}
-
-
-def member_seeds(seeds: Sequence[int], n_points: int) -> list[list[int]]:
-    """Each point's seeds in the sweep's one population: point k's are the config's seeds
-    shifted by ``k * (max(seeds) + 1)``, so no two points share a seed (and point 0's
-    are the config's own)."""
-    stride = max(seeds) + 1
-    return [[k * stride + s for s in seeds] for k in range(n_points)]
 
 
 def trained_points(axes: Sequence[Axis], every: int) -> list[int]:

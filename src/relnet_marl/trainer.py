@@ -102,6 +102,8 @@ class Trainer:
         torch.set_num_threads(config.run.threads)
         self.config: ResolvedConfig = config
         self.seeds = list(config.run.seeds)
+        # The seed whose random streams each member draws: its own unless named.
+        self.stream_seeds = [int(config.run.stream_seeds.get(str(s), s)) for s in self.seeds]
         S = len(self.seeds)
         self.env = make_vec_env(config.env, S)
         self.agents: tuple[str, ...] = tuple(self.env.agents)
@@ -118,7 +120,7 @@ class Trainer:
         self.episodes = self.schedule.episodes
 
         env, A = self.env, len(self.agents)
-        init = seed_generators(self.seeds, INIT)
+        init = seed_generators(self.stream_seeds, INIT)
         net_spec = NetworkSpec(A, env.obs_dim, env.n_actions, config.network, init)
         net = NETWORKS.get(config.network.kind)(net_spec)
         mixer = MIXERS.get(config.mixer.name)(MixerSpec(A, env.state_dim, config.mixer, init))
@@ -130,7 +132,7 @@ class Trainer:
         explore = EXPLORATIONS.get(config.exploration.kind)
         self.collector = Collector(env, net, S, explore)
         self.replay = self.learner.scheme.replay(self.collector.buffers, S, config.replay.capacity)
-        self.streams = SeedStreams(self.seeds)
+        self.streams = SeedStreams(self.stream_seeds)
         self.episode = 0
         self._apply_freezes()  # ``agent@0``: never trained (a fixed initial policy)
         self.failed: dict[int, str] = {}
@@ -158,7 +160,7 @@ class Trainer:
     def evaluate(self, episodes: int) -> np.ndarray:
         """``(E, S, A)`` greedy returns of ``episodes`` episodes, from a stream of their
         own (so an evaluation does not depend on when the checkpoint was taken)."""
-        rngs = streams(self.seeds, EVAL)
+        rngs = streams(self.stream_seeds, EVAL)
         return np.stack([self.test_episode(1, rngs) for _ in range(episodes)])
 
     def train_episode(self) -> tuple[np.ndarray, float, np.ndarray]:
@@ -251,6 +253,28 @@ class Trainer:
             "learner": self.learner.state_dict(),
             "replay": self.replay.state_dict(),
             "rngs": self.streams.state_dict(),
+        }
+
+    def members_state(self, members: Sequence[int], config: TrainConfig) -> dict[str, Any]:
+        """The checkpoint a run of ``config`` would hold now, whose seeds are the stream
+        seeds of this population's members at positions ``members`` (a merged
+        population's split, ``relnet_marl.merge``); each member's state is its own, and
+        ``config`` must be these members' run (validated when it is loaded)."""
+        seeds = [self.stream_seeds[i] for i in members]
+        failed = {
+            str(s): self.failed[self.seeds[i]]
+            for i, s in zip(members, seeds, strict=True)
+            if self.seeds[i] in self.failed
+        }
+        return {
+            "format": CHECKPOINT_FORMAT,
+            "config": resolve_config(config).to_dict(),
+            "episode": self.episode,
+            "seeds": seeds,
+            "failed": failed,
+            "learner": self.learner.state_dict(members),
+            "replay": self.replay.state_dict(members),
+            "rngs": self.streams.state_dict(members),
         }
 
     def load_state_dict(self, state: dict[str, Any], source: str = "checkpoint") -> None:

@@ -349,13 +349,64 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
 
 # The Ray tests come last: they share one local Ray instance (conftest's ray_session).
 def test_ray_backend_matches_local(ray_session, local_run: Path, tmp_path: Path) -> None:
-    outcomes = reproduce(["rc-c", "switch2-b"], out=tmp_path, backend="ray", **TINY)
-    assert [o.status for o in outcomes] == ["done", "done"]
-    assert _per_seed(tmp_path) == _per_seed(local_run)  # same seeds, same numbers
+    """rc-b and rc-c as one population in one Ray task (split on the driver), switch2-b
+    in another: rc-c and switch2-b are the local runs, trained alone."""
+    ids = ["rc-b", "rc-c", "switch2-b"]
+    outcomes = reproduce(ids, out=tmp_path, backend="ray", **TINY)
+    assert [o.status for o in outcomes] == ["done", "done", "done"]
+    assert (tmp_path / "populations" / "rc-b+rc-c" / "summary.json").is_file()
+    per_seed = _per_seed(tmp_path)
+    assert {i: per_seed[i] for i in ("rc-c", "switch2-b")} == _per_seed(local_run)
     # ... and the same training, episode for episode: every episode requested was run.
     _assert_same_runs(tmp_path, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
     results = json.loads((tmp_path / "results.json").read_text())["experiments"]
-    assert [e["episodes"] for e in results] == [TINY["episodes"]] * 2
+    assert [e["episodes"] for e in results] == [TINY["episodes"]] * 3
+
+
+def test_experiments_that_differ_in_their_graph_train_as_one_population(
+    local_run: Path, tmp_path: Path
+) -> None:
+    """rc-b and rc-c: one population (``populations/rc-b+rc-c``), split into run
+    directories holding a separate run's files: rc-c's (the population's second run,
+    whose members draw seeds 0 and 1's streams under other ids) are byte for byte
+    local_run's, trained alone, and its checkpoint holds the same state. A rerun keeps
+    them; ``merged=False`` trains each alone."""
+    from tests.marl.test_merge import differences
+
+    messages: list[str] = []
+    outcomes = reproduce(["rc-b", "rc-c"], out=tmp_path, log=messages.append, **TINY)
+    assert [o.status for o in outcomes] == ["done", "done"]
+    assert "rc-b+rc-c: done" in messages
+    population = json.loads((tmp_path / "populations" / "rc-b+rc-c" / "config.json").read_text())
+    assert population["run"]["seeds"] == [0, 1, 2, 3]
+    assert population["run"]["stream_seeds"] == {"2": 0, "3": 1}
+    run, ref = tmp_path / "runs" / "rc-c", local_run / "runs" / "rc-c"
+    names = ["config.json", "graph.json", "summary.json", "curves.json"]
+    for name in [*names, "metrics_seed0.csv", "metrics_seed1.csv"]:
+        assert (run / name).read_bytes() == (ref / name).read_bytes(), name
+    state = torch.load(run / "checkpoint.pt", weights_only=True)
+    assert differences(state, torch.load(ref / "checkpoint.pt", weights_only=True)) == []
+    again = reproduce(["rc-b", "rc-c"], out=tmp_path, log=messages.append, **TINY)
+    assert [o.status for o in again] == ["kept", "kept"]
+
+
+def test_no_merge_trains_each_experiment_alone(tmp_path: Path, monkeypatch) -> None:
+    import relnet_marl.reproduce
+
+    jobs = {}
+
+    def record(todo, *args):
+        jobs.update(todo)
+        return {key: "not run (a test)" for key in todo}
+
+    monkeypatch.setattr(relnet_marl.reproduce, "run_in_dirs", record)
+    ids = ["rc-b", "rc-c", "switch2-b"]
+    reproduce(ids, out=tmp_path / "merged", **TINY)
+    assert list(jobs) == ["rc-b+rc-c", "switch2-b"]
+    jobs.clear()
+    outcomes = reproduce(ids, out=tmp_path / "alone", merged=False, **TINY)
+    assert sorted(jobs) == ids
+    assert [o.status for o in outcomes] == ["failed"] * 3
 
 
 def _die_on_first_attempt(exp_id, seeds, episodes, marker, run_dir):

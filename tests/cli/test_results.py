@@ -10,6 +10,7 @@ import pytest
 
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import experiment_result, markdown
+from relnet_marl.reproduce import reproduce
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.session import train
 
@@ -63,6 +64,22 @@ def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_pat
     for agent, stats in summary["final"].items():
         per_seed = committed[agent]["per_seed"]
         assert stats["per_seed"] == [per_seed[committed_seeds.index(s)] for s in seeds]
+
+
+@pytest.mark.slow  # rc-b and rc-c at their full budget and 10 seeds, as one population
+def test_a_merged_reproduction_gives_the_committed_bytes(tmp_path: Path) -> None:
+    """``relnet reproduce``'s merged population (20 members, the committed runs' seeds and
+    budget) split into runs whose every metrics file is the committed run's, trained alone."""
+    ids = ["rc-b", "rc-c"]
+    if any(i not in _committed() for i in ids):
+        pytest.skip("rc-b and rc-c are not both in the committed results")
+    outcomes = reproduce(ids, out=tmp_path, workers=1)
+    assert [o.status for o in outcomes] == ["done", "done"]
+    assert (tmp_path / "populations" / "rc-b+rc-c").is_dir()
+    for exp_id in ids:
+        ours = json.loads((tmp_path / "runs" / exp_id / "curves.json").read_text())
+        committed = json.loads((RESULTS / "runs" / exp_id / "curves.json").read_text())
+        assert ours["metrics_sha256"] == committed["metrics_sha256"], exp_id
 
 
 def test_the_readme_table_is_the_committed_one() -> None:

@@ -57,6 +57,7 @@ EXPLICIT = {  # every key but run.workers: a value other than its default, falsy
     "exploration.frozen_greedy": True,
     "run.episodes": 3,
     "run.seeds": (5,),
+    "run.stream_seeds": {"5": 0},
     "run.test_every": 1,
     "run.test_episodes": 2,
     "run.checkpoint_every": 1,
