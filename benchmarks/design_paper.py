@@ -11,6 +11,12 @@ A graph at the edge of its region is one a learner's small errors can push acros
 
     python benchmarks/design_paper.py                 # writes results/design/
     python benchmarks/design_paper.py --ids switch3-g
+    python benchmarks/design_paper.py --verified      # results/design/verified/verified.md
+
+``--verified`` tabulates the designed graphs trained so far (``relnet design --experiment
+ID --verify --seeds 10``, its design.json and run summary copied into
+``results/design/verified/ID.json`` and ``ID_summary.json``) beside the paper's graph's
+share in ``results/paper``, each with its radius.
 """
 
 from __future__ import annotations
@@ -97,11 +103,43 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def verified_markdown(design_dir: Path, paper_results: Path) -> str:
+    """The trained designs beside the paper's graphs: seeds at the wanted outcome."""
+    margins = {r["id"]: r for r in json.loads((design_dir / "designs.json").read_text())}
+    paper = {e["id"]: e for e in json.loads(paper_results.read_text())["experiments"]}
+    lines = [
+        "| experiment | wanted outcome | episodes | paper's graph: seeds at it (radius) |"
+        " designed graph: seeds at it (radius) |",
+        "|---|---|---|---|---|",
+    ]
+    for exp_id in EXPERIMENTS:
+        path = design_dir / "verified" / f"{exp_id}.json"
+        if not path.exists():
+            continue
+        ours = json.loads(path.read_text())
+        summary = json.loads((design_dir / "verified" / f"{exp_id}_summary.json").read_text())
+        theirs, m = paper[exp_id], margins[exp_id]
+        share = round(theirs["success_rate"] * len(theirs["seeds"]))
+        v = ours["verified"]
+        lines.append(
+            f"| {exp_id} | {ours['want']} | {summary['episodes']} "
+            f"| {share} of {len(theirs['seeds'])} ({_fmt(m['paper']['radius'])}) "
+            f"| {v['holds']} of {v['seeds']} ({_fmt(m['designed']['radius'])}) |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ids", nargs="*", default=list(EXPERIMENTS), choices=list(EXPERIMENTS))
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "design")
+    parser.add_argument("--verified", action="store_true", help="tabulate the trained designs")
     args = parser.parse_args()
+    if args.verified:
+        table = verified_markdown(args.out, ROOT / "results" / "paper" / "results.json")
+        (args.out / "verified" / "verified.md").write_text(table)
+        print(table)
+        return
     models: dict = {}
     rows = []
     for exp_id in args.ids:

@@ -1,11 +1,14 @@
 """Copy the tables of ``results/paper/results.md`` into README.md, between its result
 markers, the table of every config key (from the config's attribute docstrings) into
 docs/training.md, between its config markers, and the per-path shares of
-``results/numerics/paths.md`` into docs/reproduction.md, between its paths markers.
+``results/numerics/paths.md`` into docs/reproduction.md, between its paths markers, and
+the trained designs of ``results/design/verified/verified.md`` into README.md, between its
+designed markers.
 
-Run after ``relnet report results/paper``, ``benchmarks/arithmetic_paths.py`` or a change
+Run after ``relnet report results/paper``, ``benchmarks/arithmetic_paths.py``,
+``benchmarks/design_paper.py --verified`` or a change
 to a config field; ``tests/cli/test_results.py`` and ``tests/test_docs.py`` check that
-all three are current.
+all four are current.
 
     python scripts/readme_tables.py
 """
@@ -41,6 +44,8 @@ def main() -> None:
     replace_between(ROOT / "docs" / "training.md", "config", config_table())
     paths = (ROOT / "results" / "numerics" / "paths.md").read_text().strip()
     replace_between(ROOT / "docs" / "reproduction.md", "paths", paths)
+    designed = (ROOT / "results" / "design" / "verified" / "verified.md").read_text().strip()
+    replace_between(ROOT / "README.md", "designed", designed)
 
 
 if __name__ == "__main__":

@@ -465,3 +465,13 @@ def test_the_per_path_shares_are_the_measured_ones() -> None:
     assert found, "docs/reproduction.md has no <!-- paths:begin/end --> markers"
     measured = (ROOT / "results" / "numerics" / "paths.md").read_text().strip()
     assert found.group(1) == measured, "run python scripts/readme_tables.py"
+
+
+def test_the_trained_designs_are_the_measured_ones() -> None:
+    """README.md's table of designed graphs trained beside the paper's is
+    results/design/verified/verified.md, which benchmarks/design_paper.py --verified writes."""
+    text = (ROOT / "README.md").read_text()
+    found = re.search(r"<!-- designed:begin -->\n(.*?)\n<!-- designed:end -->", text, re.S)
+    assert found, "README.md has no <!-- designed:begin/end --> markers"
+    measured = (ROOT / "results" / "design" / "verified" / "verified.md").read_text().strip()
+    assert found.group(1) == measured, "run python scripts/readme_tables.py"

@@ -142,15 +142,8 @@ def _write_member_run(
         lengths.append(len(data))
     run.write_checkpoint({**trainer.members_state(rows, config), "metrics_bytes": lengths})
     final = merged["final"]
-    test_SA = np.array(
-        [
-            [
-                np.nan if final[a]["per_seed"][i] is None else final[a]["per_seed"][i]
-                for a in trainer.agents
-            ]
-            for i in rows
-        ]
-    )
+    per_seed = [[final[a]["per_seed"][i] for a in trainer.agents] for i in rows]
+    test_SA = np.array(per_seed, dtype=float)  # a failed seed's None: NaN, as summarise expects
     failed = {
         trainer.stream_seeds[i]: trainer.failed[trainer.seeds[i]]
         for i in rows

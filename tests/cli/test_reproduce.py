@@ -193,6 +193,9 @@ def test_a_failing_experiment_does_not_stop_the_others(tmp_path: Path) -> None:
     outcomes = reproduce(["rc-b", "rc-c"], out=tmp_path, backend="local", **TINY)
     status = {o.id: o.status for o in outcomes}
     assert status == {"rc-b": "failed", "rc-c": "done"}
+    (error,) = [o.error for o in outcomes if o.error]
+    assert error.startswith("FileExistsError: ")
+    assert str(tmp_path / "runs" / "rc-b") in error
     data = json.loads((tmp_path / "results.json").read_text())
     assert [e["id"] for e in data["experiments"]] == ["rc-c"]
     assert data["failed"][0]["id"] == "rc-b"
@@ -374,7 +377,11 @@ def test_experiments_that_differ_in_their_graph_train_as_one_population(
     from tests.marl.test_merge import differences
 
     messages: list[str] = []
+    stale = tmp_path / "runs" / "rc-c" / "metrics_seed7.csv"  # an older, partial run's
+    stale.parent.mkdir(parents=True)
+    stale.write_text("episode\n")
     outcomes = reproduce(["rc-b", "rc-c"], out=tmp_path, log=messages.append, **TINY)
+    assert not stale.exists()
     assert [o.status for o in outcomes] == ["done", "done"]
     assert "rc-b+rc-c: done" in messages
     population = json.loads((tmp_path / "populations" / "rc-b+rc-c" / "config.json").read_text())

@@ -5,6 +5,8 @@ reproduce``)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -13,6 +15,7 @@ import torch
 from relnet_marl import merge
 from relnet_marl.config import ConfigError, TrainConfig, validate
 from relnet_marl.experiments import EXPERIMENTS
+from relnet_marl.run.session import open_or_resume
 from relnet_marl.trainer import Trainer
 
 
@@ -75,7 +78,7 @@ def test_each_member_of_a_merged_population_is_its_separate_run(settings: dict) 
         alone.train()
         members = population.members_state([3 * k, 3 * k + 1, 3 * k + 2], config)
         assert differences(members, alone.state_dict()) == [], k
-    # and they learnt: run b's members are not run c's
+    # and the runs were long enough to move every member away from its initial state
     assert differences(population.members_state([3, 4, 5], runs[1]), Trainer(runs[1]).state_dict())
 
 
@@ -94,7 +97,9 @@ def test_only_runs_that_differ_in_their_graph_alone_are_merged() -> None:
         ["switch4-vdn", "switch4-i"],
         ["switch4-i-frozen"],
     ]
-    with pytest.raises(ValueError, match="differ in their graph alone"):
+    with pytest.raises(
+        ValueError, match=r"graph alone, with a mixer of \('vdn',\), train as one population$"
+    ):
         merge.merged_config([configs["switch3-vdn"], configs["switch3-g"]])
     qmix = {k: _run(g, **{"mixer.name": "qmix"}) for k, g in (("q0", None), ("qb", "b"))}
     assert merge.groups({**qmix, "v0": _run(None), "vb": _run("b")}) == [
@@ -102,6 +107,12 @@ def test_only_runs_that_differ_in_their_graph_alone_are_merged() -> None:
         ["q0"],
         ["qb"],
     ]
+    # a run that already carries per-seed graphs, or per-seed streams, stays alone
+    own_graphs, own_streams = _run(None), _run("b")
+    own_graphs.set("reward.seed_graphs", {"1": "c"})
+    own_streams.set("run.stream_seeds", {"2": 0})
+    runs = {"g": own_graphs, "v0": _run(None), "s": own_streams, "vb": _run("b")}
+    assert merge.groups(runs) == [["v0", "vb"], ["g"], ["s"]]
 
 
 def test_stream_seeds_must_name_members_and_seeds() -> None:
@@ -112,3 +123,20 @@ def test_stream_seeds_must_name_members_and_seeds() -> None:
     config.set("run.stream_seeds", {"1": -2})
     with pytest.raises(ConfigError, match="every value must be a seed"):
         validate(config)
+
+
+def test_a_member_that_fails_fails_its_own_run_alone(tmp_path: Path) -> None:
+    """Run b's seed 1 (member 4) is poisoned: its split run names that seed as failed and
+    has no final return for it; run a's summary knows of no failure."""
+    runs = [_run(None), _run("b")]
+    population = tmp_path / "population"
+    run = open_or_resume(merge.merged_config(runs), population, "replace")
+    net = run.trainer.learner.net
+    net.views(net.flat_P)[2].view(6, 2, -1)[4].fill_(torch.nan)
+    run.train()
+    assert merge.split(population, runs, [tmp_path / "a", tmp_path / "b"]) == {}
+    a, b = (json.loads((tmp_path / k / "summary.json").read_text()) for k in "ab")
+    assert a["failed"] == {}
+    assert b["failed"] == {"1": "non-finite loss at episode 1"}
+    for summary, missing in ((a, [False] * 3), (b, [False, True, False])):
+        assert [v is None for v in summary["final"]["red"]["per_seed"]] == missing
