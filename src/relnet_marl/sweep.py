@@ -244,7 +244,7 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
     regions = result["regions"]
     ids = np.array([row["region"] for row in result["points"]])
     cmap = plt.get_cmap("tab10" if len(regions) <= 10 else "tab20")
-    fig, ax = plt.subplots(figsize=(7.5, 4.2 if len(axes) == 1 else 5.5))
+    fig, ax = plt.subplots(figsize=(7.5, 4.2 if len(axes) == 1 else 6.5))
     if len(axes) == 1:
         x = np.array(axes[0].values)
         for i, r in enumerate(ids):
@@ -278,24 +278,32 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             interpolation="nearest",
         )
         ax.set_ylabel(f"c_{axes[0].agent}")
-        for row in _trained(result):
-            t = row["trained"]
-            ax.text(
-                row["weights"][axes[1].agent],
-                row["weights"][axes[0].agent],
-                f"{t['at_optimum']}/{t['seeds']}",
-                ha="center",
-                va="center",
-                fontsize=6,
-            )
+        _label_trained(ax, result, axes)
     ax.set_xlabel(f"c_{axes[-1].agent}")
     handles = [
         plt.Rectangle((0, 0), 1, 1, color=cmap(r["region"] % cmap.N), alpha=0.7) for r in regions
     ]
     labels = [_label(r) for r in regions]
-    fig.legend(handles, labels, loc="upper center", fontsize=7, ncol=1, frameon=False)
-    fig.subplots_adjust(top=1 - 0.045 * min(len(regions), 8) - 0.03)
+    fig.legend(handles, labels, loc="upper center", fontsize=8, ncol=1, frameon=False)
+    fig.subplots_adjust(top=1 - 0.032 * min(len(regions), 8) - 0.06)
     save_figure(fig, path)
+
+
+def _label_trained(ax: Any, result: Mapping[str, Any], axes: Sequence[Axis]) -> None:
+    """On a 2-D map, each trained point's seeds at the solver's optimum, e.g. ``9/10``."""
+    for row in _trained(result):
+        t = row["trained"]
+        ax.text(
+            row["weights"][axes[1].agent],
+            row["weights"][axes[0].agent],
+            f"{t['at_optimum']}/{t['seeds']}",
+            ha="center",
+            va="center",
+            fontsize=9,
+            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+        )
+    if _trained(result):
+        ax.set_title("trained: seeds at the solver's optimum there", fontsize=9)
 
 
 def write(out_dir: Path, result: Mapping[str, Any], axes: Sequence[Axis]) -> None:
