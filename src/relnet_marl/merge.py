@@ -135,19 +135,16 @@ def _write_member_run(
     shutil.rmtree(path, ignore_errors=True)
     run = RunDir(path)
     run.start(resolved, graph)
-    lengths = []
+    source, lengths = RunDir(population), []
     for i in rows:
-        data = RunDir(population).metrics_path(trainer.seeds[i]).read_bytes()
+        data = source.metrics_path(trainer.seeds[i]).read_bytes()
         write_atomic(run.metrics_path(trainer.stream_seeds[i]), data)
         lengths.append(len(data))
-    run.write_checkpoint({**trainer.members_state(rows, config), "metrics_bytes": lengths})
+    state = trainer.members_state(rows, config)
+    run.write_checkpoint({**state, "metrics_bytes": lengths})
     final = merged["final"]
     per_seed = [[final[a]["per_seed"][i] for a in trainer.agents] for i in rows]
     test_SA = np.array(per_seed, dtype=float)  # a failed seed's None: NaN, as summarise expects
-    failed = {
-        trainer.stream_seeds[i]: trainer.failed[trainer.seeds[i]]
-        for i in rows
-        if trainer.seeds[i] in trainer.failed
-    }
+    failed = {int(seed): why for seed, why in state["failed"].items()}  # keyed as run.seeds
     summary = summarise(resolved, graph, merged["episodes"], test_SA, failed)
     run.write_summary({**summary, "numerics": merged["numerics"]})

@@ -69,6 +69,11 @@ def train_merged(
     return start
 
 
+def _job_name(group: Sequence[str]) -> str:
+    """A job's name: its experiment's id, or a population's ``ID+ID...`` (its directory)."""
+    return "+".join(group)
+
+
 def _jobs(
     groups: Sequence[Sequence[str]], out: Path, seeds: list[int], episodes: int | None
 ) -> dict[str, tuple]:
@@ -76,10 +81,10 @@ def _jobs(
     population into ``out/populations/ID+ID...``."""
     jobs = {}
     for group in groups:
+        name = _job_name(group)
         if len(group) == 1:
-            jobs[group[0]] = (train_local, (group[0], seeds, episodes), out / "runs" / group[0])
+            jobs[name] = (train_local, (name, seeds, episodes), out / "runs" / name)
         else:
-            name = "+".join(group)
             jobs[name] = (train_merged, (list(group), seeds, episodes), out / "populations" / name)
     return jobs
 
@@ -95,7 +100,7 @@ def _split_populations(
     each failed experiment's error (its job's, or its own directory's)."""
     errors = {}
     for group in groups:
-        key = "+".join(group)
+        key = _job_name(group)
         if key in job_errors:
             errors |= {i: job_errors[key] for i in group}
         elif len(group) > 1:

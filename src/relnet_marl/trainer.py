@@ -244,16 +244,8 @@ class Trainer:
     def state_dict(self) -> dict[str, Any]:
         """Everything that decides what happens next: networks, optimiser, replay memory,
         every seed's random streams, the episode counter (hence epsilon) and failures."""
-        return {
-            "format": CHECKPOINT_FORMAT,
-            "config": self.config.to_dict(),
-            "episode": self.episode,
-            "seeds": self.seeds,
-            "failed": {str(k): v for k, v in self.failed.items()},
-            "learner": self.learner.state_dict(),
-            "replay": self.replay.state_dict(),
-            "rngs": self.streams.state_dict(),
-        }
+        failed = {str(k): v for k, v in self.failed.items()}
+        return self._state(self.config.to_dict(), self.seeds, failed, None)
 
     def members_state(self, members: Sequence[int], config: TrainConfig) -> dict[str, Any]:
         """The checkpoint a run of ``config`` would hold now, whose seeds are the stream
@@ -266,9 +258,19 @@ class Trainer:
             for i, s in zip(members, seeds, strict=True)
             if self.seeds[i] in self.failed
         }
+        return self._state(resolve_config(config).to_dict(), seeds, failed, members)
+
+    def _state(
+        self,
+        config: dict[str, Any],
+        seeds: Sequence[int],
+        failed: dict[str, str],
+        members: Sequence[int] | None,
+    ) -> dict[str, Any]:
+        """The checkpoint of the members at ``members`` (None: the whole population)."""
         return {
             "format": CHECKPOINT_FORMAT,
-            "config": resolve_config(config).to_dict(),
+            "config": config,
             "episode": self.episode,
             "seeds": seeds,
             "failed": failed,
