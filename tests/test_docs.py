@@ -447,31 +447,33 @@ def test_the_checker_finds_what_is_wrong(tmp_path) -> None:
     assert len(found.splitlines()) == len(expected), found
 
 
+def _between_markers(path: Path, marker: str) -> str:
+    """What ``scripts/readme_tables.py`` put between ``<!-- marker:begin/end -->``."""
+    text = path.read_text()
+    found = re.search(rf"<!-- {marker}:begin -->\n(.*?)\n<!-- {marker}:end -->", text, re.S)
+    assert found, f"{path.name} has no <!-- {marker}:begin/end --> markers"
+    return found.group(1)
+
+
 def test_the_config_table_is_the_configs_own() -> None:
     """docs/training.md's table of every config key is what ``config_table()`` makes
     from the dataclasses' defaults and attribute docstrings: a field added, a default
     changed or a docstring reworded without ``python scripts/readme_tables.py`` fails."""
-    text = (ROOT / "docs" / "training.md").read_text()
-    found = re.search(r"<!-- config:begin -->\n(.*?)\n<!-- config:end -->", text, re.S)
-    assert found, "docs/training.md has no <!-- config:begin/end --> markers"
-    assert found.group(1) == config_table(), "run python scripts/readme_tables.py"
+    table = _between_markers(ROOT / "docs" / "training.md", "config")
+    assert table == config_table(), "run python scripts/readme_tables.py"
 
 
 def test_the_per_path_shares_are_the_measured_ones() -> None:
     """docs/reproduction.md's table of claims under other arithmetic is
     results/numerics/paths.md, which benchmarks/arithmetic_paths.py writes."""
-    text = (ROOT / "docs" / "reproduction.md").read_text()
-    found = re.search(r"<!-- paths:begin -->\n(.*?)\n<!-- paths:end -->", text, re.S)
-    assert found, "docs/reproduction.md has no <!-- paths:begin/end --> markers"
+    table = _between_markers(ROOT / "docs" / "reproduction.md", "paths")
     measured = (ROOT / "results" / "numerics" / "paths.md").read_text().strip()
-    assert found.group(1) == measured, "run python scripts/readme_tables.py"
+    assert table == measured, "run python scripts/readme_tables.py"
 
 
 def test_the_trained_designs_are_the_measured_ones() -> None:
     """README.md's table of designed graphs trained beside the paper's is
     results/design/verified/verified.md, which benchmarks/design_paper.py --verified writes."""
-    text = (ROOT / "README.md").read_text()
-    found = re.search(r"<!-- designed:begin -->\n(.*?)\n<!-- designed:end -->", text, re.S)
-    assert found, "README.md has no <!-- designed:begin/end --> markers"
+    table = _between_markers(ROOT / "README.md", "designed")
     measured = (ROOT / "results" / "design" / "verified" / "verified.md").read_text().strip()
-    assert found.group(1) == measured, "run python scripts/readme_tables.py"
+    assert table == measured, "run python scripts/readme_tables.py"
