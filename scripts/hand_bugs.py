@@ -52,7 +52,7 @@ BUGS: list[tuple] = [
         "relnet_marl/workers.py",
         "RunDir(jobs[key][2]).write_files(files)",
         "pass",
-        ["tests/marl/test_workers.py"],
+        ["tests/marl/test_ray_backend.py"],
     ),
     (
         "a killed worker's run restarts from scratch instead of resuming",
@@ -160,7 +160,7 @@ BUGS: list[tuple] = [
         "relnet_marl/workers.py",
         '{"env_vars": {**(env or {}), **WORKER_ENV}},',
         '{"env_vars": WORKER_ENV},',
-        ["tests/marl/test_numerics.py"],
+        ["tests/marl/test_ray_backend.py"],
     ),
     (
         "the trainer leaves the kernels as they are",
@@ -305,7 +305,7 @@ BUGS: list[tuple] = [
         "relnet_marl/workers.py",
         '                runtime_env={"env_vars": {**(env or {}), **WORKER_ENV}},',
         '                runtime_env={"env_vars": {**(env or {})}},',
-        ["tests/marl/test_workers.py::test_ray_tasks_train_at_the_drivers_priority"],
+        ["tests/marl/test_ray_backend.py::test_ray_tasks_train_at_the_drivers_priority"],
     ),
     (
         "an episode replay restored without its episodes' lengths (GRU agents' resume)",
@@ -588,6 +588,21 @@ BUGS: list[tuple] = [
         "fraction, row.anneal_at_most / episodes",
         "fraction, row.anneal_at_most / GENERIC_EPISODES",
         ["tests/marl/test_config.py"],
+    ),
+    # Issue 28: the fast tier's workers fork from a server instead of being spawned.
+    (
+        "a forked worker keeps the fork server's environment, not its driver's of the moment",
+        "relnet_marl/workers.py",
+        "    os.environ.update(environ)\n",
+        "    os.environ.update(os.environ)\n",
+        ["tests/marl/test_workers.py"],
+    ),
+    (
+        "a forked worker watches its parent (the fork server) instead of its driver",
+        "relnet_marl/workers.py",
+        "    _exit_with(driver)\n",
+        "    _exit_with(os.getppid())\n",
+        ["tests/marl/test_workers.py::test_a_killed_driver_takes_its_workers_down_and_resumes"],
     ),
 ]
 

@@ -25,6 +25,7 @@ LONGEST_FIRST = (
     "tests/marl/test_learning.py",  # minutes, in the slow tier
     "tests/test_standard_benchmarks.py",
     # the fast tier's longest, each 20-65 s of a core (--durations=0, 2026-12-23)
+    "tests/marl/test_ray_backend.py",
     "tests/marl/test_workers.py",
     "tests/cli/test_reproduce.py",
     "tests/marl/test_reliability.py",
@@ -109,16 +110,6 @@ def interrupted_then_resumed(argv: list[str], kill_after: int, monkeypatch, caps
     capsys.readouterr()
     assert main([*argv, "--resume"]) == 0
     return capsys.readouterr().err
-
-
-@pytest.fixture(scope="module")
-def ray_session():
-    """One local Ray instance for a module's Ray tests (starting one takes seconds); shut
-    down when the module's tests are done."""
-    ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
-    yield ray
-    ray.shutdown()
 
 
 def cli_parsers() -> dict[str, argparse.ArgumentParser]:

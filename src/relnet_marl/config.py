@@ -39,7 +39,7 @@ def first_line(exc: BaseException) -> str:
 
 
 BACKENDS = ("local", "ray")
-"""Where worker jobs run: spawned processes here, or Ray tasks (``relnet_marl.workers``)."""
+"""Where worker jobs run: worker processes here, or Ray tasks (``relnet_marl.workers``)."""
 
 
 @dataclass

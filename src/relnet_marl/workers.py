@@ -8,7 +8,9 @@ run directory keeps its usual top level (``config.json``, ``graph.json``,
 its own under ``workers/{k}/`` (its checkpoint included), so a killed worker's group
 resumes from its checkpoint, in the same run or with ``--resume``.
 
-Backends (``run_in_dirs``): ``local`` runs the jobs in spawned processes on this machine;
+Backends (``run_in_dirs``): ``local`` runs the jobs in worker processes on this machine
+(forked from a server process that has imported relnet and torch once, where the OS has
+``forkserver``; spawned elsewhere);
 ``ray`` makes each job a Ray task (``address`` joins a running cluster; without it a local
 Ray instance is started) that trains in its worker's scratch directory from the files the
 driver sends and sends the run directory's files back, so workers need no shared file
@@ -20,6 +22,7 @@ from __future__ import annotations
 import copy
 import functools
 import os
+import select
 import tempfile
 import threading
 import time
@@ -27,7 +30,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from multiprocessing import get_context
+from multiprocessing import get_all_start_methods, get_context
+from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -79,13 +83,72 @@ DirJob = tuple[Callable[..., Trained], tuple, Path]
 and reports it (``Trained``)."""
 
 
+def _pool_context() -> BaseContext:
+    """Where local workers come from. A spawned process imports torch and relnet anew (2-3 s
+    of a core each, more than many jobs train); ``forkserver`` forks each worker from one
+    server process that imported them once, before torch computed anything, so each worker
+    still picks its kernels (``relnet_marl.numerics``) at its first operation. ``fork``
+    itself is never used: it would copy a parent whose torch may already have computed."""
+    if "forkserver" not in get_all_start_methods():
+        return get_context("spawn")
+    context = get_context("forkserver")
+    context.set_forkserver_preload(["relnet_marl.workers"])
+    return context
+
+
+@functools.cache  # one watcher per process and driver (a Ray worker runs many jobs)
+def _exit_with(driver: int) -> None:
+    """End this worker process once ``driver``, the process it works for, is gone (killed
+    with SIGKILL, say): an orphaned worker would go on writing into the run directory
+    while a resumed run trains the same group again. A forkserver's worker cannot watch
+    its parent: the server outlives the driver for as long as any of its workers runs."""
+    if os.name != "posix":  # Windows: os.kill(pid, 0) would end the driver
+        return
+    try:
+        pidfd = os.pidfd_open(driver)  # readable once the driver ends, zombie or reaped
+    except (AttributeError, OSError):  # not Linux 5.3+: poll the pid
+        pidfd = None
+
+    def watch() -> None:
+        if pidfd is not None:
+            select.select([pidfd], [], [])
+        else:
+            while _running(driver):
+                time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="relnet-driver-watch", daemon=True).start()
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except (ProcessLookupError, PermissionError):  # gone, or its number reused by another user
+        return False
+    return True
+
+
+def _in_environment(
+    environ: dict[str, str], driver: int, fn: Callable[..., Any], *args: Any
+) -> Any:
+    """``fn(*args)`` in the environment of the process that submitted it, ``driver``, and
+    only while that process lives. A forkserver's workers start with the server's
+    environment, taken when it started; a spawned worker's is its parent's of the moment,
+    and so must a forked one's be (numerics, mutation testing)."""
+    _exit_with(driver)
+    os.environ.clear()
+    os.environ.update(environ)
+    return fn(*args)
+
+
 def run_jobs(
     jobs: dict[str, tuple[Callable[..., Any], tuple]],
     workers: int,
     log: Callable[[str], None],
     done: Callable[[str, Any], None] | None = None,
 ) -> tuple[dict[str, Any], dict[str, str]]:
-    """Run ``{key: (fn, args)}`` in ``workers`` spawned processes; a job whose worker
+    """Run ``{key: (fn, args)}`` in ``workers`` processes (``_pool_context``), each in this
+    process's environment as it is now; a job whose worker
     died (killed, out of memory) runs again in a fresh pool -- the job itself resumes
     from its checkpoint -- up to ``MAX_RETRIES`` times. ``done(key, result)`` is called
     as each job finishes. Returns results and errors."""
@@ -96,8 +159,12 @@ def run_jobs(
     while todo:
         # A worker that dies breaks its whole pool: every job it took down goes again.
         again = []
-        with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(jobs[key][0], *jobs[key][1]): key for key in todo}
+        environ, driver = dict(os.environ), os.getpid()
+        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+            futures = {
+                pool.submit(_in_environment, environ, driver, jobs[key][0], *jobs[key][1]): key
+                for key in todo
+            }
             for future in as_completed(futures):
                 key = futures[future]
                 try:
@@ -122,6 +189,7 @@ def run_jobs(
 def in_scratch(fn: Callable[..., Any], args: tuple, files: dict[str, bytes]) -> tuple[Any, dict]:
     """``fn(*args, run_dir)`` in a scratch run directory holding ``files`` (a Ray task: the
     driver's copy of the run, so it resumes on any worker); its result and the files."""
+    _exit_with(os.getppid())  # its raylet
     with tempfile.TemporaryDirectory(prefix="relnet-") as tmp:
         run_dir = RunDir(Path(tmp) / "run")
         run_dir.write_files(files)
@@ -254,28 +322,12 @@ def planned_workers(config: TrainConfig, run_dir: str | Path, resume: bool) -> i
     return max(1, min(available_cores(), len(config.run.seeds)))
 
 
-@functools.cache  # one watcher per process (a Ray worker runs many jobs)
-def _exit_with_parent() -> None:
-    """End this worker process once the process that started it is gone (killed with
-    SIGKILL, say): an orphaned worker would go on writing into the run directory while a
-    resumed run trains the same group again."""
-    parent = os.getppid()
-
-    def watch() -> None:
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="relnet-parent-watch", daemon=True).start()
-
-
 def train_part(config: dict[str, Any], part_dir: str, progress: bool = False) -> Trained:
     """One group's training (a worker's job): from scratch, or resumed from the group's
     checkpoint. ``progress``: a progress bar on stderr (the first group's: the groups run
     in step)."""
     from relnet_marl.run.session import open_or_resume
 
-    _exit_with_parent()
     run = open_or_resume(TrainConfig.from_dict(config), part_dir, "resume")
     return train_timed(run, progress)
 

@@ -20,11 +20,12 @@ from relnet_marl.report import build_report
 from relnet_marl.reproduce import reproduce
 from relnet_marl.run.session import open_or_resume
 from relnet_marl.trainer import Trainer
+from tests import processes
 
 TINY = {"seeds": (0, 1), "episodes": 20}
 
 
-def _per_seed(out: Path) -> dict[str, dict]:
+def per_seed(out: Path) -> dict[str, dict]:
     data = json.loads((out / "results.json").read_text())
     return {e["id"]: {a: v["per_seed"] for a, v in e["final"].items()} for e in data["experiments"]}
 
@@ -50,7 +51,7 @@ def _learner_state(run_dir: Path) -> dict[str, torch.Tensor]:
     }
 
 
-def _assert_same_runs(out: Path, reference: Path, ids: list[str], episodes: int) -> None:
+def assert_same_runs(out: Path, reference: Path, ids: list[str], episodes: int) -> None:
     """Same metrics bytes and bit-identical learners, after ``episodes`` real episodes
     whose training moved every learner away from its initial weights."""
     for exp_id in ids:
@@ -99,12 +100,17 @@ def test_every_paper_experiment_is_a_preset() -> None:
     assert resolve_config(EXPERIMENTS["rc_bc-b"].config(seeds=(0,))).learner.lr == 5e-4
 
 
-@pytest.fixture(scope="module")
-def local_run(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("paper")
+def reproduce_locally(out: Path) -> Path:
+    """The reference the other backend and every resume are held to: rc-c and switch2-b,
+    ``TINY``, on the local backend."""
     outcomes = reproduce(["rc-c", "switch2-b"], out=out, backend="local", **TINY)
     assert [o.status for o in outcomes] == ["done", "done"]
     return out
+
+
+@pytest.fixture(scope="module")
+def local_run(tmp_path_factory) -> Path:
+    return reproduce_locally(tmp_path_factory.mktemp("paper"))
 
 
 def test_local_backend_writes_results_tables_and_figures(local_run: Path) -> None:
@@ -176,8 +182,8 @@ def test_a_finished_run_of_an_older_preset_is_rerun(
         assert (out / "runs" / "rc-c" / name).read_bytes() == (
             local_run / "runs" / "rc-c" / name
         ).read_bytes()
-    assert _per_seed(out)["rc-c"] == _per_seed(local_run)["rc-c"]
-    _assert_same_runs(out, local_run, ["rc-c"], TINY["episodes"])
+    assert per_seed(out)["rc-c"] == per_seed(local_run)["rc-c"]
+    assert_same_runs(out, local_run, ["rc-c"], TINY["episodes"])
 
 
 def test_a_run_from_before_a_new_config_field_is_kept(local_run: Path, tmp_path: Path) -> None:
@@ -265,21 +271,13 @@ def test_an_interrupted_experiment_resumes_from_its_checkpoint(
     assert "rc-c: done (resumed from episode 12)" in messages
     # the sitting that finished it counts the 8 episodes it trained, not the 12 before
     assert json.loads((tmp_path / "timing.json").read_text())["jobs"]["rc-c"]["episodes"] == 8
-    assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]
+    assert per_seed(tmp_path)["rc-c"] == per_seed(local_run)["rc-c"]
     for name in ("summary.json", "metrics_seed0.csv", "metrics_seed1.csv"):
         assert (run.dir / name).read_bytes() == (local_run / "runs" / "rc-c" / name).read_bytes()
 
 
-def _children(pid: int) -> list[int]:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        return []
-    return [int(c) for c in text.split()]
-
-
 # ``relnet`` with every preset checkpointing every 2 episodes. It patches at import, so the
-# spawned workers (which import this script again as ``__mp_main__``) run with it too.
+# workers (which import this script again as ``__mp_main__``) run with it too.
 SMALL_CHECKPOINTS = """
 import sys
 
@@ -324,11 +322,7 @@ def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -
             if (run / "checkpoint.pt").exists() and not (run / "summary.json").exists()
         ]
         if interrupted:
-            for child in _children(proc.pid):
-                cmdline = Path(f"/proc/{child}/cmdline").read_bytes()
-                if b"spawn_main" in cmdline and b"resource_tracker" not in cmdline:
-                    victim = child
-                    break
+            victim = next(iter(processes.workers(proc.pid)), None)
         time.sleep(0.005)
     assert victim is not None, "no worker process found after a checkpoint"
     os.kill(victim, signal.SIGKILL)
@@ -345,8 +339,8 @@ def test_a_local_run_survives_a_killed_worker(local_run: Path, tmp_path: Path) -
     for exp_id in resumed:  # ... from the small checkpoints of the patched presets
         config = json.loads((out / "runs" / exp_id / "config.json").read_text())
         assert config["run"]["checkpoint_every"] == 2
-    assert _per_seed(out) == _per_seed(local_run)  # nothing lost, nothing different
-    _assert_same_runs(out, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
+    assert per_seed(out) == per_seed(local_run)  # nothing lost, nothing different
+    assert_same_runs(out, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
 
 
 def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_path: Path) -> None:
@@ -364,22 +358,6 @@ def test_report_rebuilds_from_the_kept_json_files_alone(local_run: Path, tmp_pat
     (tmp_path / "runs" / "rc-c" / "curves.json").unlink()
     with pytest.raises(ValueError, match=r"neither metrics nor curves\.json"):
         build_report(tmp_path)
-
-
-# The Ray tests come last: they share one local Ray instance (conftest's ray_session).
-def test_ray_backend_matches_local(ray_session, local_run: Path, tmp_path: Path) -> None:
-    """rc-b and rc-c as one population in one Ray task (split on the driver), switch2-b
-    in another: rc-c and switch2-b are the local runs, trained alone."""
-    ids = ["rc-b", "rc-c", "switch2-b"]
-    outcomes = reproduce(ids, out=tmp_path, backend="ray", **TINY)
-    assert [o.status for o in outcomes] == ["done", "done", "done"]
-    assert (tmp_path / "populations" / "rc-b+rc-c" / "summary.json").is_file()
-    per_seed = _per_seed(tmp_path)
-    assert {i: per_seed[i] for i in ("rc-c", "switch2-b")} == _per_seed(local_run)
-    # ... and the same training, episode for episode: every episode requested was run.
-    _assert_same_runs(tmp_path, local_run, ["rc-c", "switch2-b"], TINY["episodes"])
-    results = json.loads((tmp_path / "results.json").read_text())["experiments"]
-    assert [e["episodes"] for e in results] == [TINY["episodes"]] * 3
 
 
 def test_experiments_that_differ_in_their_graph_train_as_one_population(
@@ -430,32 +408,3 @@ def test_no_merge_trains_each_experiment_alone(tmp_path: Path, monkeypatch) -> N
     outcomes = reproduce(ids, out=tmp_path / "alone", merged=False, **TINY)
     assert sorted(jobs) == ids
     assert [o.status for o in outcomes] == ["failed"] * 3
-
-
-def _die_on_first_attempt(exp_id, seeds, episodes, marker, run_dir):
-    """A Ray task whose first worker dies abruptly, as a killed or crashed worker would."""
-    from relnet_marl.reproduce import train_local
-
-    if not os.path.exists(marker):
-        Path(marker).write_text("died once")
-        os._exit(1)
-    return train_local(exp_id, seeds, episodes, run_dir)
-
-
-@pytest.mark.slow  # a Ray worker killed mid-task, then its retry
-def test_ray_backend_retries_a_task_whose_worker_died(
-    ray_session, local_run: Path, tmp_path: Path
-) -> None:
-    from relnet_marl.workers import run_in_dirs
-
-    marker = tmp_path / "marker"
-    job = (_die_on_first_attempt, ("rc-c", TINY["seeds"], TINY["episodes"], str(marker)))
-    jobs = {"rc-c": (*job, tmp_path / "runs" / "rc-c")}
-    lines: list[str] = []
-    errors = run_in_dirs(jobs, "ray", 1, None, lines.append)
-    assert errors == {}
-    assert lines == ["rc-c: done"]
-    assert marker.read_text() == "died once"
-    build_report(tmp_path)
-    assert _per_seed(tmp_path)["rc-c"] == _per_seed(local_run)["rc-c"]
-    _assert_same_runs(tmp_path, local_run, ["rc-c"], TINY["episodes"])

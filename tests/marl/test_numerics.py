@@ -52,7 +52,7 @@ def relnet_digests(command: str, out: Path, env: dict[str, str], *extra: str) ->
     return metrics_digests(out)
 
 
-def _portable_here() -> str | None:
+def portable_here() -> str | None:
     """Why the recorded portable digests cannot be expected here (None: they can), from
     this process, which conftest put in portable numerics."""
     state = numerics.active()
@@ -63,7 +63,7 @@ def _portable_here() -> str | None:
 
 
 needs_portable = pytest.mark.skipif(
-    (why := _portable_here()) is not None, reason=f"portable numerics cannot hold here: {why}"
+    (why := portable_here()) is not None, reason=f"portable numerics cannot hold here: {why}"
 )
 RUNS = {run["id"]: run for run in PORTABLE["runs"]}
 
@@ -203,40 +203,6 @@ def test_native_numerics_are_other_arithmetic(tmp_path: Path) -> None:
     (first, recorded), *_ = run["metrics_sha256"].items()
     assert list(digests) == [first]
     assert digests[first] != recorded
-
-
-@pytest.fixture
-def ray_without_the_variables():
-    """A local Ray instance whose worker processes do not inherit the portable variables
-    (as on a cluster started elsewhere): only a task's own runtime_env can set them."""
-    ray = pytest.importorskip("ray")
-    saved = {k: os.environ.pop(k) for k in numerics.PORTABLE_ENV if k in os.environ}
-    try:
-        ray.init(num_cpus=2, include_dashboard=False)
-    finally:
-        os.environ.update(saved)
-    yield ray
-    ray.shutdown()
-
-
-def _active_after_a_product() -> dict:
-    import torch
-
-    torch.ones(4, 4) @ torch.ones(4, 4)
-    return numerics.active()
-
-
-@needs_portable
-def test_ray_tasks_get_portable_numerics_from_their_runtime_env(
-    ray_without_the_variables,
-) -> None:
-    from relnet_marl.workers import run_ray_jobs
-
-    jobs = {"probe": (_active_after_a_product, ())}
-    plain = run_ray_jobs(jobs, None, print)[0]["probe"]
-    pinned = run_ray_jobs(jobs, None, print, env=numerics.environment("portable"))[0]["probe"]
-    assert plain["mkl"] != "COMPATIBLE"  # the fixture's workers really lack the variables
-    assert (pinned["aten"], pinned["mkl"]) == ("AVX2", "COMPATIBLE")
 
 
 def test_a_resumed_run_keeps_its_numerics(tmp_path: Path) -> None:

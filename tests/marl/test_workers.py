@@ -22,22 +22,28 @@ from relnet_marl.workers import (
     train_part,
     train_split,
 )
+from tests import processes
 
 ARGS = ["--env", "switch", "--graph", "b", "--seeds", "0,1,2", "--episodes", "40"]
 ARGS += ["--set", "network.hidden=32,32", "--set", "run.checkpoint_every=10", "--no-progress"]
 
 
-def _files(run: Path) -> dict[str, bytes]:
+def files(run: Path) -> dict[str, bytes]:
     names = ["summary.json", "graph.json", *(f"metrics_seed{s}.csv" for s in (0, 1, 2))]
     return {name: (run / name).read_bytes() for name in names}
 
 
-@pytest.fixture(scope="module")
-def one_process(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("one") / "run"
-    assert main(["train", *ARGS, "--workers", "1", "--out", str(out)]) == 0
+def train_in_one_process(out: Path, *extra: str) -> Path:
+    """The reference every split is held to: ``ARGS`` (and ``extra``) trained in this
+    process."""
+    assert main(["train", *ARGS, *extra, "--workers", "1", "--out", str(out)]) == 0
     assert not (out / "workers").exists()
     return out
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> Path:
+    return train_in_one_process(tmp_path_factory.mktemp("one") / "run")
 
 
 def test_two_workers_write_the_bytes_of_one_process(one_process: Path, tmp_path, capfd) -> None:
@@ -50,7 +56,7 @@ def test_two_workers_write_the_bytes_of_one_process(one_process: Path, tmp_path,
     assert "40/40" in err
     # one bar, not one per worker: tqdm draws a bar's start once and may redraw its end
     assert err.count("| 0/40 [") == 1, err
-    assert _files(out) == _files(one_process)
+    assert files(out) == files(one_process)
     assert (out / "config.json").read_bytes() == (one_process / "config.json").read_bytes()
     assert json.loads((out / "config.json").read_text())["run"]["workers"] is None
     assert [p.name for p in sorted((out / "workers").iterdir())] == ["0", "1"]
@@ -98,43 +104,12 @@ def test_a_killed_worker_resumes_from_its_checkpoint(one_process: Path, tmp_path
     train_split(config, out, log=lines.append, job=_die_after_first_checkpoint)
     assert sum("worker process died; resuming from its checkpoint" in x for x in lines) >= 1
     assert any("resumed from episode 10" in x for x in lines), lines
-    assert _files(out) == _files(one_process)
-
-
-def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Path, tmp_path):
-    out = tmp_path / "run"
-    args = ["train", *ARGS, "--workers", "2", "--backend", "ray", "--out", str(out)]
-    assert main(args) == 0
-    assert _files(out) == _files(one_process)
-    # one Ray task, the whole population: the same bytes again
-    out1 = tmp_path / "one_task"
-    assert main(["train", *ARGS, "--workers", "1", "--backend", "ray", "--out", str(out1)]) == 0
-    assert _files(out1) == _files(one_process)
-    assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
-
-
-def _niceness() -> int:
-    return os.nice(0)
-
-
-def test_ray_tasks_train_at_the_drivers_priority(ray_session) -> None:
-    """Ray starts its workers at niceness 15: a training task there starves beside any
-    other busy process, so every relnet task runs at niceness 0."""
-    from relnet_marl.workers import run_ray_jobs
-
-    results, errors = run_ray_jobs({"probe": (_niceness, ())}, None, print)
-    assert errors == {}
-    assert results["probe"] == 0
+    assert files(out) == files(one_process)
 
 
 def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
     assert main(["train", *ARGS, "--address", "h:6379", "--out", str(tmp_path / "r")]) == 2
     assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"
-
-
-def _children(pid: int) -> list[int]:
-    tasks = Path(f"/proc/{pid}/task")
-    return [int(k) for t in tasks.iterdir() for k in (t / "children").read_text().split()]
 
 
 def _alive(pid: int) -> bool:
@@ -163,18 +138,17 @@ def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, t
         assert proc.poll() is None, "the run ended before it could be killed"
         assert time.monotonic() < deadline, "no checkpoint within 300 s"
         time.sleep(0.05)
-    kids = _children(proc.pid)
-    workers = [k for k in kids if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]
-    assert workers, "no worker processes found"
+    assert len(processes.workers(proc.pid)) == 2, "no worker processes found"
+    tree = processes.descendants(proc.pid)  # the workers, their fork server, the resource tracker
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL
     deadline = time.monotonic() + 60
-    while any(_alive(k) for k in workers):
+    while any(_alive(k) for k in tree):
         assert time.monotonic() < deadline, "the workers outlived their driver by 60 s"
         time.sleep(0.1)
     assert not (out / "summary.json").exists()
     assert main([*args, "--resume"]) == 0
-    assert _files(out) == _files(one_process)
+    assert files(out) == files(one_process)
 
 
 def _report_the_split_then_fail(config: dict, part_dir: str) -> int:
@@ -249,6 +223,30 @@ def test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_
     results, errors = run_jobs({"dies": dies}, 1, lines.append)
     assert (results, errors) == ({}, {"dies": f"worker process died {MAX_RETRIES + 1} times"})
     assert lines[-1] == f"dies: FAILED (worker process died {MAX_RETRIES + 1} times)"
+
+
+def _environment_and_kernels(name: str) -> tuple[str | None, str | None]:
+    from relnet_marl import numerics
+
+    return os.environ.get(name), numerics.active()["mkl"]
+
+
+def test_a_worker_runs_in_the_environment_its_job_was_submitted_in(monkeypatch) -> None:
+    """Workers fork from a server started with the first pool: each still gets the
+    environment of the moment its job is submitted (as a spawned process would), and
+    picks its kernels from it at its first operation."""
+    from relnet_marl import numerics
+    from relnet_marl.workers import run_jobs
+
+    probe = {"probe": (_environment_and_kernels, ("RELNET_TEST_PROBE",))}
+    monkeypatch.setenv("RELNET_TEST_PROBE", "before")
+    assert run_jobs(probe, 1, print)[0]["probe"][0] == "before"
+    monkeypatch.setenv("RELNET_TEST_PROBE", "after")
+    for name in numerics.PORTABLE_ENV:  # conftest's portable pin, lifted
+        monkeypatch.delenv(name, raising=False)
+    value, mkl = run_jobs(probe, 1, print)[0]["probe"]
+    assert value == "after"
+    assert mkl != numerics.PORTABLE_ENV["MKL_CBWR"]
 
 
 def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
