@@ -604,6 +604,13 @@ BUGS: list[tuple] = [
         "    _exit_with(os.getppid())\n",
         ["tests/marl/test_workers.py::test_a_killed_driver_takes_its_workers_down_and_resumes"],
     ),
+    (
+        "a forked worker writes to the fork server's stderr, not its driver's of the moment",
+        "relnet_marl/workers.py",
+        'if context.get_start_method() != "forkserver":',
+        "if True:",
+        ["tests/marl/test_workers.py"],
+    ),
 ]
 
 

@@ -24,15 +24,28 @@ from tests import EVERY_CORE  # noqa: E402
 LONGEST_FIRST = (
     "tests/marl/test_learning.py",  # minutes, in the slow tier
     "tests/test_standard_benchmarks.py",
-    # the fast tier's longest, each 20-65 s of a core (--durations=0, 2026-12-23)
-    "tests/marl/test_ray_backend.py",
-    "tests/marl/test_workers.py",
-    "tests/cli/test_reproduce.py",
-    "tests/marl/test_reliability.py",
-    "tests/marl/test_numerics.py",
-    "tests/marl/test_design.py",
-    "tests/marl/test_seed_graphs.py",
-    "tests/cli/test_cli.py",
+    # the fast tier's modules of 4 s or more, by their seconds of a core (--durations=0,
+    # 2026-12-23, 350 s in all): the rest, 4 s or less each, even out the two cores' ends
+    "tests/marl/test_ray_backend.py",  # 47
+    "tests/marl/test_reliability.py",  # 36
+    "tests/marl/test_design.py",  # 28
+    "tests/cli/test_reproduce.py",  # 23
+    "tests/marl/test_numerics.py",  # 23
+    "tests/marl/test_workers.py",  # 21
+    "tests/cli/test_cli.py",  # 19
+    "tests/marl/test_seed_graphs.py",  # 19
+    "tests/marl/test_adapter.py",  # 14
+    "tests/marl/test_trainer.py",  # 13
+    "tests/envs/test_solver.py",  # 12
+    "tests/marl/test_third_party.py",  # 12
+    "tests/envs/test_vector_core.py",  # 12
+    "tests/marl/test_n_step.py",  # 10
+    "tests/cli/test_sweep.py",  # 10
+    "tests/cli/test_report.py",  # 7
+    "tests/envs/test_gymma.py",  # 7
+    "tests/envs/test_properties.py",  # 6
+    "tests/cli/test_examples.py",  # 6
+    "tests/marl/test_merge.py",  # 5
 )
 """Modules longest first (longest processing time first: the two cores end together)."""
 

@@ -9,8 +9,8 @@ its own under ``workers/{k}/`` (its checkpoint included), so a killed worker's g
 resumes from its checkpoint, in the same run or with ``--resume``.
 
 Backends (``run_in_dirs``): ``local`` runs the jobs in worker processes on this machine
-(forked from a server process that has imported relnet and torch once, where the OS has
-``forkserver``; spawned elsewhere);
+(on Linux forked from a server process that has imported relnet and torch once, spawned
+elsewhere);
 ``ray`` makes each job a Ray task (``address`` joins a running cluster; without it a local
 Ray instance is started) that trains in its worker's scratch directory from the files the
 driver sends and sends the run directory's files back, so workers need no shared file
@@ -23,6 +23,7 @@ import copy
 import functools
 import os
 import select
+import sys
 import tempfile
 import threading
 import time
@@ -30,7 +31,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from multiprocessing import get_all_start_methods, get_context
+from multiprocessing import get_all_start_methods, get_context, reduction
 from multiprocessing.context import BaseContext
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -87,13 +88,47 @@ def _pool_context() -> BaseContext:
     """Where local workers come from. A spawned process imports torch and relnet anew (2-3 s
     of a core each, more than many jobs train); ``forkserver`` forks each worker from one
     server process that imported them once, before torch computed anything, so each worker
-    still picks its kernels (``relnet_marl.numerics``) at its first operation. ``fork``
-    itself is never used: it would copy a parent whose torch may already have computed."""
-    if "forkserver" not in get_all_start_methods():
+    still picks its kernels (``relnet_marl.numerics``) at its first operation. Linux only,
+    where Python 3.14 makes it the default too (macOS's system libraries are not safe to
+    fork); ``fork`` itself is never used: it would copy a parent whose torch may already
+    have computed."""
+    if not sys.platform.startswith("linux") or "forkserver" not in get_all_start_methods():
         return get_context("spawn")
     context = get_context("forkserver")
     context.set_forkserver_preload(["relnet_marl.workers"])
     return context
+
+
+class _DriverFd:
+    """One of the driver's file descriptors, duplicated into a worker as it starts (in
+    its start's pickle, where ``multiprocessing`` can pass descriptors)."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def __reduce__(self) -> tuple:
+        return (_detached, (reduction.DupFd(self.fd),))
+
+
+def _detached(dup: Any) -> int:
+    return dup.detach()
+
+
+def _write_where_the_driver_writes(stdout: int, stderr: int) -> None:
+    """A forked worker's initializer: its stdout and stderr become the driver's of the
+    moment its pool started (it would otherwise write to the fork server's, those of the
+    server's start: a progress bar lost once the driver's stderr is elsewhere)."""
+    for fd, target in ((stdout, 1), (stderr, 2)):
+        os.dup2(fd, target)
+        os.close(fd)
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    context = _pool_context()
+    if context.get_start_method() != "forkserver":  # spawned: the driver's own descriptors
+        return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    fds = (_DriverFd(1), _DriverFd(2))
+    return ProcessPoolExecutor(workers, context, _write_where_the_driver_writes, fds)
 
 
 @functools.cache  # one watcher per process and driver (a Ray worker runs many jobs)
@@ -160,7 +195,7 @@ def run_jobs(
         # A worker that dies breaks its whole pool: every job it took down goes again.
         again = []
         environ, driver = dict(os.environ), os.getpid()
-        with ProcessPoolExecutor(max_workers=workers, mp_context=_pool_context()) as pool:
+        with _pool(workers) as pool:
             futures = {
                 pool.submit(_in_environment, environ, driver, jobs[key][0], *jobs[key][1]): key
                 for key in todo

@@ -231,12 +231,18 @@ def _environment_and_kernels(name: str) -> tuple[str | None, str | None]:
     return os.environ.get(name), numerics.active()["mkl"]
 
 
-def test_a_worker_runs_in_the_environment_its_job_was_submitted_in(monkeypatch) -> None:
-    """Workers fork from a server started with the first pool: each still gets the
-    environment of the moment its job is submitted (as a spawned process would), and
+@pytest.mark.parametrize(
+    "platform",
+    ["linux", pytest.param("darwin", marks=pytest.mark.slow)],  # spawned: 5 s of torch's import
+)
+def test_a_worker_runs_in_the_environment_its_job_was_submitted_in(platform, monkeypatch) -> None:
+    """On Linux workers fork from a server started with the first pool, elsewhere they are
+    spawned: either way each gets the environment of the moment its job is submitted and
     picks its kernels from it at its first operation."""
     from relnet_marl import numerics
     from relnet_marl.workers import run_jobs
+
+    monkeypatch.setattr(sys, "platform", platform)
 
     probe = {"probe": (_environment_and_kernels, ("RELNET_TEST_PROBE",))}
     monkeypatch.setenv("RELNET_TEST_PROBE", "before")
@@ -247,6 +253,28 @@ def test_a_worker_runs_in_the_environment_its_job_was_submitted_in(monkeypatch) 
     value, mkl = run_jobs(probe, 1, print)[0]["probe"]
     assert value == "after"
     assert mkl != numerics.PORTABLE_ENV["MKL_CBWR"]
+
+
+def _to_stderr(text: str) -> str:
+    print(text, file=sys.stderr, flush=True)
+    return text
+
+
+def test_a_worker_writes_to_its_drivers_stderr_of_the_moment(tmp_path) -> None:
+    """A worker's progress bar reaches the driver's stderr as it is when the pool starts,
+    not as it was when the fork server started (a test's captured stderr, long gone)."""
+    from relnet_marl.workers import run_jobs
+
+    assert run_jobs({"a": (_to_stderr, ("before",))}, 1, print)[1] == {}  # the server runs
+    saved = os.dup(2)
+    try:
+        with open(tmp_path / "stderr", "w") as f:
+            os.dup2(f.fileno(), 2)
+            assert run_jobs({"a": (_to_stderr, ("now",))}, 1, print)[1] == {}
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    assert (tmp_path / "stderr").read_text() == "now\n"
 
 
 def test_too_many_workers_is_one_line(tmp_path, capsys) -> None:
