@@ -598,18 +598,25 @@ BUGS: list[tuple] = [
         ["tests/marl/test_workers.py"],
     ),
     (
-        "a forked worker watches its parent (the fork server) instead of its driver",
+        "a local worker does not watch its driver (a killed driver's workers train on)",
         "relnet_marl/workers.py",
-        "    _exit_with(driver)\n",
-        "    _exit_with(os.getppid())\n",
-        ["tests/marl/test_workers.py::test_a_killed_driver_takes_its_workers_down_and_resumes"],
+        "    if driver is not None:\n",
+        "    if False:\n",
+        ["tests/marl/test_workers.py::test_a_killed_driver_takes_its_idle_workers_down_too"],
     ),
     (
         "a forked worker writes to the fork server's stderr, not its driver's of the moment",
         "relnet_marl/workers.py",
-        'if context.get_start_method() != "forkserver":',
-        "if True:",
+        "fds = (_DriverFd(1), _DriverFd(2)) if forked else (None, None)",
+        "fds = (None, None)",
         ["tests/marl/test_workers.py"],
+    ),
+    (
+        "a process forked from a driver uses the fork server it inherited (not its child)",
+        "relnet_marl/workers.py",
+        "    if not linux or _fork_server_owner[0] != os.getpid():\n",
+        "    if not linux:\n",
+        ["tests/marl/test_workers.py::test_a_process_forked_from_a_driver_still_runs_jobs"],
     ),
 ]
 

@@ -1,12 +1,14 @@
-"""A job for worker-pool tests that kills its own process a given number of times.
+"""Jobs for worker-pool tests: one that kills its own process a given number of times,
+one that never ends, one that ends at once.
 
-A module of its own, importing nothing heavy: each death costs a fresh spawned worker,
-which imports only this to run the job again.
+A module of its own, importing nothing heavy: each death costs a fresh worker, which
+imports only this to run the job again.
 """
 
 from __future__ import annotations
 
 import os
+import time
 from pathlib import Path
 
 
@@ -19,3 +21,12 @@ def die_then_finish(counter: str, deaths: int) -> str:
     if attempt < deaths:
         os._exit(1)
     return f"finished after {attempt} deaths"
+
+
+def never_ends() -> None:
+    while True:
+        time.sleep(1.0)
+
+
+def ends_at_once() -> str:
+    return "done"

@@ -9,8 +9,7 @@ its own under ``workers/{k}/`` (its checkpoint included), so a killed worker's g
 resumes from its checkpoint, in the same run or with ``--resume``.
 
 Backends (``run_in_dirs``): ``local`` runs the jobs in worker processes on this machine
-(on Linux forked from a server process that has imported relnet and torch once, spawned
-elsewhere);
+(on Linux forked from a server process that has imported torch once, spawned elsewhere);
 ``ray`` makes each job a Ray task (``address`` joins a running cluster; without it a local
 Ray instance is started) that trains in its worker's scratch directory from the files the
 driver sends and sends the run directory's files back, so workers need no shared file
@@ -21,8 +20,8 @@ from __future__ import annotations
 
 import copy
 import functools
+import multiprocessing.connection
 import os
-import select
 import sys
 import tempfile
 import threading
@@ -84,29 +83,49 @@ DirJob = tuple[Callable[..., Trained], tuple, Path]
 and reports it (``Trained``)."""
 
 
+FORK_SERVER_PRELOAD = ["torch", "numpy", "gymnasium", "pettingzoo", "tqdm"]
+"""What the fork server imports once (``_pool_context``): the third-party libraries under
+relnet, 3.3 s of a core per process here (torch 3.1 s). Not relnet itself (0.4 s), which
+each worker imports from its driver's ``sys.path``: the server's own path could find
+another copy (an installed release beside the checkout a driver put on its path)."""
+
+_fork_server_owner: list[int] = []
+"""The process whose fork server this module's workers come from (the first to start a
+pool): a process forked from it inherits the record of a server that is not its child."""
+
+
 def _pool_context() -> BaseContext:
     """Where local workers come from. A spawned process imports torch and relnet anew (2-3 s
     of a core each, more than many jobs train); ``forkserver`` forks each worker from one
-    server process that imported them once, before torch computed anything, so each worker
-    still picks its kernels (``relnet_marl.numerics``) at its first operation. Linux only,
-    where Python 3.14 makes it the default too (macOS's system libraries are not safe to
-    fork); ``fork`` itself is never used: it would copy a parent whose torch may already
-    have computed."""
-    if not sys.platform.startswith("linux") or "forkserver" not in get_all_start_methods():
+    server process that imported the libraries once (``FORK_SERVER_PRELOAD``) before torch
+    computed anything, so each worker still picks its kernels (``relnet_marl.numerics``)
+    at its first operation. Linux only, where Python 3.14 makes it the default too
+    (macOS's system libraries are not safe to fork), and spawn in a process forked from
+    one that started a server; ``fork`` itself is never used: it would copy a parent
+    whose torch may already have computed."""
+    linux = sys.platform.startswith("linux") and "forkserver" in get_all_start_methods()
+    if not _fork_server_owner:
+        _fork_server_owner.append(os.getpid())
+    if not linux or _fork_server_owner[0] != os.getpid():
         return get_context("spawn")
     context = get_context("forkserver")
-    context.set_forkserver_preload(["relnet_marl.workers"])
+    context.set_forkserver_preload(FORK_SERVER_PRELOAD)
     return context
 
 
 class _DriverFd:
-    """One of the driver's file descriptors, duplicated into a worker as it starts (in
-    its start's pickle, where ``multiprocessing`` can pass descriptors)."""
+    """One of the driver's file descriptors, duplicated into a forked worker as it starts
+    (in its start's pickle, where ``multiprocessing`` can pass descriptors); a closed one
+    becomes ``os.devnull``, as a spawned worker would have none."""
 
     def __init__(self, fd: int) -> None:
         self.fd = fd
 
     def __reduce__(self) -> tuple:
+        try:
+            os.fstat(self.fd)
+        except OSError:
+            return (os.open, (os.devnull, os.O_WRONLY))
         return (_detached, (reduction.DupFd(self.fd),))
 
 
@@ -114,63 +133,38 @@ def _detached(dup: Any) -> int:
     return dup.detach()
 
 
-def _write_where_the_driver_writes(stdout: int, stderr: int) -> None:
-    """A forked worker's initializer: its stdout and stderr become the driver's of the
-    moment its pool started (it would otherwise write to the fork server's, those of the
-    server's start: a progress bar lost once the driver's stderr is elsewhere)."""
+def _start_worker(stdout: int | None, stderr: int | None) -> None:
+    """Every local worker's initializer. It ends itself once its driver is gone (killed
+    with SIGKILL, say), idle or not: an orphan would go on writing into the run directory
+    while a resumed run trains the same group again, and would keep the fork server alive.
+    A forked worker also writes where its driver wrote as its pool started (``stdout``,
+    ``stderr``), not where the fork server did at its own start (a progress bar lost once
+    the driver's stderr is elsewhere)."""
+    driver = multiprocessing.parent_process()  # forked or spawned, the driver's pipe
+    if driver is not None:
+
+        def watch() -> None:
+            multiprocessing.connection.wait([driver.sentinel])
+            os._exit(1)
+
+        threading.Thread(target=watch, name="relnet-driver-watch", daemon=True).start()
     for fd, target in ((stdout, 1), (stderr, 2)):
-        os.dup2(fd, target)
-        os.close(fd)
+        if fd is not None:
+            os.dup2(fd, target)
+            os.close(fd)
 
 
 def _pool(workers: int) -> ProcessPoolExecutor:
     context = _pool_context()
-    if context.get_start_method() != "forkserver":  # spawned: the driver's own descriptors
-        return ProcessPoolExecutor(max_workers=workers, mp_context=context)
-    fds = (_DriverFd(1), _DriverFd(2))
-    return ProcessPoolExecutor(workers, context, _write_where_the_driver_writes, fds)
+    forked = context.get_start_method() == "forkserver"
+    fds = (_DriverFd(1), _DriverFd(2)) if forked else (None, None)  # spawned: its own
+    return ProcessPoolExecutor(workers, context, _start_worker, fds)
 
 
-@functools.cache  # one watcher per process and driver (a Ray worker runs many jobs)
-def _exit_with(driver: int) -> None:
-    """End this worker process once ``driver``, the process it works for, is gone (killed
-    with SIGKILL, say): an orphaned worker would go on writing into the run directory
-    while a resumed run trains the same group again. A forkserver's worker cannot watch
-    its parent: the server outlives the driver for as long as any of its workers runs."""
-    if os.name != "posix":  # Windows: os.kill(pid, 0) would end the driver
-        return
-    try:
-        pidfd = os.pidfd_open(driver)  # readable once the driver ends, zombie or reaped
-    except (AttributeError, OSError):  # not Linux 5.3+: poll the pid
-        pidfd = None
-
-    def watch() -> None:
-        if pidfd is not None:
-            select.select([pidfd], [], [])
-        else:
-            while _running(driver):
-                time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, name="relnet-driver-watch", daemon=True).start()
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except (ProcessLookupError, PermissionError):  # gone, or its number reused by another user
-        return False
-    return True
-
-
-def _in_environment(
-    environ: dict[str, str], driver: int, fn: Callable[..., Any], *args: Any
-) -> Any:
-    """``fn(*args)`` in the environment of the process that submitted it, ``driver``, and
-    only while that process lives. A forkserver's workers start with the server's
-    environment, taken when it started; a spawned worker's is its parent's of the moment,
-    and so must a forked one's be (numerics, mutation testing)."""
-    _exit_with(driver)
+def _in_environment(environ: dict[str, str], fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)`` in the environment of the process that submitted it. A forked worker
+    starts with the fork server's, taken when it started; a spawned worker's is its
+    driver's of the moment, and so must a forked one's be (numerics, mutation testing)."""
     os.environ.clear()
     os.environ.update(environ)
     return fn(*args)
@@ -194,10 +188,10 @@ def run_jobs(
     while todo:
         # A worker that dies breaks its whole pool: every job it took down goes again.
         again = []
-        environ, driver = dict(os.environ), os.getpid()
+        environ = dict(os.environ)
         with _pool(workers) as pool:
             futures = {
-                pool.submit(_in_environment, environ, driver, jobs[key][0], *jobs[key][1]): key
+                pool.submit(_in_environment, environ, jobs[key][0], *jobs[key][1]): key
                 for key in todo
             }
             for future in as_completed(futures):
@@ -221,10 +215,24 @@ def run_jobs(
     return results, errors
 
 
+@functools.cache  # one watcher per process (a Ray worker runs many jobs)
+def _exit_with_parent() -> None:
+    """End this Ray worker once the process that started it is gone: the raylet (Ray ends
+    a job's workers itself; this is for a raylet killed outright)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="relnet-parent-watch", daemon=True).start()
+
+
 def in_scratch(fn: Callable[..., Any], args: tuple, files: dict[str, bytes]) -> tuple[Any, dict]:
     """``fn(*args, run_dir)`` in a scratch run directory holding ``files`` (a Ray task: the
     driver's copy of the run, so it resumes on any worker); its result and the files."""
-    _exit_with(os.getppid())  # its raylet
+    _exit_with_parent()
     with tempfile.TemporaryDirectory(prefix="relnet-") as tmp:
         run_dir = RunDir(Path(tmp) / "run")
         run_dir.write_files(files)

@@ -151,6 +151,34 @@ def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, t
     assert files(out) == files(one_process)
 
 
+IDLE_WORKER_DRIVER = """
+from relnet_marl.workers import run_jobs
+from tests.dying_job import ends_at_once, never_ends
+
+jobs = {"busy": (never_ends, ()), "quick": (ends_at_once, ())}
+run_jobs(jobs, 2, print, done=lambda key, result: print(key, flush=True))
+"""
+
+
+@pytest.mark.slow  # a SIGKILLed process tree
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_a_killed_driver_takes_its_idle_workers_down_too() -> None:
+    """A worker waiting for a job has no job's code running to notice its driver's death:
+    it must end all the same, and with it the fork server it keeps alive."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", IDLE_WORKER_DRIVER], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout.readline() == "quick\n"  # one worker idle from now on, one busy
+    assert len(processes.workers(proc.pid)) == 2
+    tree = processes.descendants(proc.pid)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    deadline = time.monotonic() + 30
+    while any(_alive(k) for k in tree):
+        assert time.monotonic() < deadline, "processes outlived their driver by 30 s"
+        time.sleep(0.1)
+
+
 def _report_the_split_then_fail(config: dict, part_dir: str) -> int:
     parent = Path(part_dir).parent
     seen = sorted(p.name for p in parent.iterdir() if p.is_dir())
@@ -225,10 +253,10 @@ def test_a_job_is_rerun_after_each_of_max_retries_deaths_and_given_up_after_one_
     assert lines[-1] == f"dies: FAILED (worker process died {MAX_RETRIES + 1} times)"
 
 
-def _environment_and_kernels(name: str) -> tuple[str | None, str | None]:
+def _environment_and_kernels(name: str) -> tuple[str | None, dict]:
     from relnet_marl import numerics
 
-    return os.environ.get(name), numerics.active()["mkl"]
+    return os.environ.get(name), numerics.active()
 
 
 @pytest.mark.parametrize(
@@ -248,11 +276,32 @@ def test_a_worker_runs_in_the_environment_its_job_was_submitted_in(platform, mon
     monkeypatch.setenv("RELNET_TEST_PROBE", "before")
     assert run_jobs(probe, 1, print)[0]["probe"][0] == "before"
     monkeypatch.setenv("RELNET_TEST_PROBE", "after")
-    for name in numerics.PORTABLE_ENV:  # conftest's portable pin, lifted
-        monkeypatch.delenv(name, raising=False)
-    value, mkl = run_jobs(probe, 1, print)[0]["probe"]
+    monkeypatch.delenv("MKL_CBWR")  # conftest's portable pin, lifted ...
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")  # ... and ATen's replaced
+    value, kernels = run_jobs(probe, 1, print)[0]["probe"]
     assert value == "after"
-    assert mkl != numerics.PORTABLE_ENV["MKL_CBWR"]
+    assert kernels["mkl"] != numerics.PORTABLE_ENV["MKL_CBWR"]
+    assert kernels["aten"] == "DEFAULT"
+
+
+@pytest.mark.slow  # a fork of the test process, then a spawned worker (torch's import)
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="needs os.fork")
+def test_a_process_forked_from_a_driver_still_runs_jobs() -> None:
+    """A fork inherits its parent's record of a fork server that is not its own child:
+    it must start its workers otherwise (spawned), not fail."""
+    from relnet_marl.workers import run_jobs
+    from tests.dying_job import ends_at_once
+
+    job = {"a": (ends_at_once, ())}
+    assert run_jobs(job, 1, print)[0] == {"a": "done"}  # this process's server runs
+    pid = os.fork()
+    if pid == 0:  # the child: report through the exit status only
+        code = 1
+        try:
+            code = 0 if run_jobs(job, 1, print)[0] == {"a": "done"} else 1
+        finally:
+            os._exit(code)
+    assert os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0
 
 
 def _to_stderr(text: str) -> str:
