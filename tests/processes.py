@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 
@@ -38,3 +41,24 @@ def workers(pid: int) -> list[int]:
         elif b"spawn_main" in cmdline:
             found.append(child)
     return found
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def kill_driver(proc: subprocess.Popen, within: float) -> None:
+    """SIGKILL the driver ``proc``; every process under it (its workers, their fork
+    server, the resource tracker) must end within ``within`` seconds."""
+    tree = descendants(proc.pid)
+    proc.send_signal(signal.SIGKILL)
+    assert proc.wait() == -signal.SIGKILL
+    deadline = time.monotonic() + within
+    while any(alive(k) for k in tree):
+        assert time.monotonic() < deadline, f"processes outlived their driver by {within:g} s"
+        time.sleep(0.1)

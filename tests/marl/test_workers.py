@@ -112,14 +112,6 @@ def test_address_without_ray_is_one_line(tmp_path, capsys) -> None:
     assert capsys.readouterr().err.strip() == "relnet: error: --address needs --backend ray"
 
 
-def _alive(pid: int) -> bool:
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except FileNotFoundError:
-        return False
-    return stat.rsplit(")", 1)[1].split()[0] != "Z"
-
-
 @pytest.mark.slow  # a SIGKILLed process tree, then a resumed split
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
 def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, tmp_path):
@@ -139,13 +131,7 @@ def test_a_killed_driver_takes_its_workers_down_and_resumes(one_process: Path, t
         assert time.monotonic() < deadline, "no checkpoint within 300 s"
         time.sleep(0.05)
     assert len(processes.workers(proc.pid)) == 2, "no worker processes found"
-    tree = processes.descendants(proc.pid)  # the workers, their fork server, the resource tracker
-    proc.send_signal(signal.SIGKILL)
-    assert proc.wait() == -signal.SIGKILL
-    deadline = time.monotonic() + 60
-    while any(_alive(k) for k in tree):
-        assert time.monotonic() < deadline, "the workers outlived their driver by 60 s"
-        time.sleep(0.1)
+    processes.kill_driver(proc, within=60)
     assert not (out / "summary.json").exists()
     assert main([*args, "--resume"]) == 0
     assert files(out) == files(one_process)
@@ -170,13 +156,7 @@ def test_a_killed_driver_takes_its_idle_workers_down_too() -> None:
     )
     assert proc.stdout.readline() == "quick\n"  # one worker idle from now on, one busy
     assert len(processes.workers(proc.pid)) == 2
-    tree = processes.descendants(proc.pid)
-    proc.send_signal(signal.SIGKILL)
-    assert proc.wait() == -signal.SIGKILL
-    deadline = time.monotonic() + 30
-    while any(_alive(k) for k in tree):
-        assert time.monotonic() < deadline, "processes outlived their driver by 30 s"
-        time.sleep(0.1)
+    processes.kill_driver(proc, within=30)
 
 
 def _report_the_split_then_fail(config: dict, part_dir: str) -> int:
