@@ -22,6 +22,7 @@ training, mean and 95% band over seeds, per task.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from collections.abc import Sequence
@@ -196,18 +197,25 @@ def _unlike_now(run: dict[str, Any]) -> list[str]:
     overrides resolve to today, as the row's ``key=value``: a row from before a default
     or an algorithm's definition changed (IQL on each agent's own reward; the generic
     anneal before its cap). Fields the row's relnet did not have yet are not compared."""
-    bench = Bench(env=TASKS[run["task"]].env, settings=ALGOS[run["algo"]])
-    config = train_config(bench, Method(run["algo"]), [0], run["episodes"], run["overrides"])
-    now = resolve_config(config).to_dict()
+    config = json.dumps(run["config"])
+    return list(_unlike(run["task"], run["algo"], run["episodes"], tuple(run["overrides"]), config))
+
+
+@functools.cache
+def _unlike(task: str, algo: str, episodes: int, overrides: tuple, config: str) -> tuple:
+    """``_unlike_now`` of one row, resolved once (the key, the table and the legend ask)."""
+    bench = Bench(env=TASKS[task].env, settings=ALGOS[algo])
+    now = resolve_config(train_config(bench, Method(algo), [0], episodes, list(overrides)))
+    now = now.to_dict()
     unlike = []
-    for section, fields in run["config"].items():
+    for section, fields in json.loads(config).items():
         for name, have in fields.items():
             if name in NOT_COMPARED.get(section, ()) or name not in now.get(section, {}):
                 continue
             if now[section][name] != have:
                 text = json.dumps(have) if not isinstance(have, str) else have
                 unlike.append(f"{section}.{name}={text}")
-    return unlike
+    return tuple(unlike)
 
 
 def _settings(run: dict[str, Any]) -> str:

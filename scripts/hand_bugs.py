@@ -618,6 +618,13 @@ BUGS: list[tuple] = [
         "    if not linux:\n",
         ["tests/marl/test_workers.py::test_a_process_forked_from_a_driver_still_runs_jobs"],
     ),
+    (
+        "the fork server starts on its own path, not the driver's: another copy of relnet",
+        "relnet_marl/workers.py",
+        "    _ensure_fork_server(sys.path)\n",
+        "    _ensure_fork_server(sys.path[1:])\n",
+        ["tests/marl/test_workers.py::test_workers_run_the_drivers_copy_of_relnet"],
+    ),
 ]
 
 

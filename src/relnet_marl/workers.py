@@ -83,11 +83,10 @@ DirJob = tuple[Callable[..., Trained], tuple, Path]
 and reports it (``Trained``)."""
 
 
-FORK_SERVER_PRELOAD = ["torch", "numpy", "gymnasium", "pettingzoo", "tqdm"]
-"""What the fork server imports once (``_pool_context``): the third-party libraries under
-relnet, 3.3 s of a core per process here (torch 3.1 s). Not relnet itself (0.4 s), which
-each worker imports from its driver's ``sys.path``: the server's own path could find
-another copy (an installed release beside the checkout a driver put on its path)."""
+FORK_SERVER_PRELOAD = ["torch", "numpy", "gymnasium", "pettingzoo", "tqdm", "relnet_marl.cli"]
+"""What the fork server imports once (``_pool_context``), so that no worker imports it
+again: the libraries under relnet, 3.3 s of a core per process here (torch 3.1 s), and
+relnet itself (0.4 s more). None of them computes at import."""
 
 _fork_server_owner: list[int] = []
 """The process whose fork server this module's workers come from (the first to start a
@@ -110,7 +109,26 @@ def _pool_context() -> BaseContext:
         return get_context("spawn")
     context = get_context("forkserver")
     context.set_forkserver_preload(FORK_SERVER_PRELOAD)
+    _ensure_fork_server(sys.path)
     return context
+
+
+def _ensure_fork_server(path: Sequence[str]) -> None:
+    """Start the fork server (if it is not running) on ``path``, the driver's ``sys.path``,
+    so that it imports the driver's copy of relnet: Python 3.11's server ignores the
+    driver's path and would find whatever its own finds first (an installed release beside
+    the checkout a driver put on its path). ``PYTHONPATH`` is the one way in."""
+    from multiprocessing import forkserver
+
+    saved = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(path)
+    try:
+        forkserver.ensure_running()
+    finally:
+        if saved is None:
+            del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = saved
 
 
 class _DriverFd:
@@ -133,13 +151,17 @@ def _detached(dup: Any) -> int:
     return dup.detach()
 
 
-def _start_worker(stdout: int | None, stderr: int | None) -> None:
+def _start_worker(stdout: int | None, stderr: int | None, relnet_at: str) -> None:
     """Every local worker's initializer. It ends itself once its driver is gone (killed
     with SIGKILL, say), idle or not: an orphan would go on writing into the run directory
     while a resumed run trains the same group again, and would keep the fork server alive.
     A forked worker also writes where its driver wrote as its pool started (``stdout``,
     ``stderr``), not where the fork server did at its own start (a progress bar lost once
-    the driver's stderr is elsewhere)."""
+    the driver's stderr is elsewhere). It refuses to run a driver's jobs with another copy of
+    relnet than the driver's (``relnet_at``), which its server imported."""
+    here = sys.modules["relnet_marl"].__file__
+    if here != relnet_at:
+        raise RuntimeError(f"this worker's relnet is {here}, its driver's {relnet_at}")
     driver = multiprocessing.parent_process()  # forked or spawned, the driver's pipe
     if driver is not None:
 
@@ -158,7 +180,8 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     context = _pool_context()
     forked = context.get_start_method() == "forkserver"
     fds = (_DriverFd(1), _DriverFd(2)) if forked else (None, None)  # spawned: its own
-    return ProcessPoolExecutor(workers, context, _start_worker, fds)
+    relnet_at = sys.modules["relnet_marl"].__file__
+    return ProcessPoolExecutor(workers, context, _start_worker, (*fds, relnet_at))
 
 
 def _in_environment(environ: dict[str, str], fn: Callable[..., Any], *args: Any) -> Any:

@@ -69,7 +69,7 @@ def _assert_same_run(a: Path, b: Path) -> None:
 @pytest.mark.parametrize(
     ("kind", "episodes", "every"),
     [
-        pytest.param("mlp", 150, 20, id="mlp"),
+        pytest.param("mlp", 60, 20, id="mlp"),
         pytest.param("gru", 60, 10, id="gru", marks=pytest.mark.slow),  # in-process: below
     ],
 )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -282,6 +283,39 @@ def test_a_process_forked_from_a_driver_still_runs_jobs() -> None:
         finally:
             os._exit(code)
     assert os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0
+
+
+_DRIVER_OF_A_COPY = """
+import sys
+sys.path.insert(0, sys.argv[1])
+import relnet_marl
+from relnet_marl.workers import run_jobs
+results, errors = run_jobs({"a": (eval, ("__import__('relnet_marl').__file__",))}, 1, print)
+assert errors == {}, errors
+print(relnet_marl.__file__, results["a"])
+"""
+
+
+@pytest.mark.slow  # a fresh driver and its fork server (torch's import, twice)
+def test_workers_run_the_drivers_copy_of_relnet(tmp_path) -> None:
+    """A driver that put a copy of relnet first on its path (a checkout beside an installed
+    release) runs its jobs with that copy, though the copy on ``PYTHONPATH`` is another."""
+    import relnet_marl
+
+    src = Path(relnet_marl.__file__).parents[1]
+    for package in ("relnet_marl", "relnet_envs"):
+        shutil.copytree(src / package, tmp_path / "copy" / package)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(src), str(Path.cwd())])}
+    out = subprocess.run(
+        [sys.executable, "-c", _DRIVER_OF_A_COPY, str(tmp_path / "copy")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    expected = str(tmp_path / "copy" / "relnet_marl" / "__init__.py")
+    assert out.stdout.split() == [expected, expected]
 
 
 def _to_stderr(text: str) -> str:
