@@ -625,6 +625,54 @@ BUGS: list[tuple] = [
         "    _ensure_fork_server(sys.path[1:])\n",
         ["tests/marl/test_workers.py::test_workers_run_the_drivers_copy_of_relnet"],
     ),
+    (
+        "a split run resumed with another config does not check it",
+        "relnet_marl/workers.py",
+        "        run.check_same_run(config)\n",
+        "        pass\n",
+        [
+            "tests/marl/test_workers.py"
+            "::test_a_split_run_refuses_a_taken_directory_and_another_config_untouched"
+        ],
+    ),
+    (
+        "merged runs' members are shifted by the number of seeds, not past the largest",
+        "relnet_marl/merge.py",
+        "    stride = max(seeds) + 1\n",
+        "    stride = len(seeds)\n",
+        ["tests/marl/test_merge.py::test_members_of_seeds_given_as_a_list_never_collide"],
+    ),
+    (
+        "an infinite loss does not fail its seed (only NaN does)",
+        "relnet_marl/trainer.py",
+        "        for s in torch.nonzero(~torch.isfinite(loss_S)).flatten().tolist():\n",
+        "        for s in torch.nonzero(torch.isnan(loss_S)).flatten().tolist():\n",
+        ["tests/marl/test_reliability.py::test_an_infinite_loss_fails_its_seed_as_a_nan_does"],
+    ),
+    (
+        "seeds given out of order are trained in sorted order",
+        "relnet_marl/trainer.py",
+        "        self.seeds = list(config.run.seeds)\n",
+        "        self.seeds = sorted(config.run.seeds)\n",
+        [
+            "tests/marl/test_trainer.py"
+            "::test_seeds_out_of_order_keep_the_configs_order_each_with_its_own_numbers"
+        ],
+    ),
+    (
+        "a greedy test plays one episode whatever run.test_episodes says",
+        "relnet_marl/trainer.py",
+        "        n = episodes or self.config.run.test_episodes or 1\n",
+        "        n = episodes or 1\n",
+        ["tests/marl/test_trainer.py::test_a_greedy_test_plays_run_test_episodes_episodes"],
+    ),
+    (
+        "a figure is written in place, not via a temporary file fsync'd and renamed",
+        "relnet_marl/figures.py",
+        "    write_atomic(path, png.getvalue())\n",
+        "    path.write_bytes(png.getvalue())\n",
+        ["tests/marl/test_reliability.py::test_a_figure_is_on_disk_before_it_replaces_the_old_one"],
+    ),
 ]
 
 

@@ -6,8 +6,11 @@ Shared by the report, the sweep and the benchmarks, so every figure is drawn hea
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
+
+from relnet_marl.run.directory import write_atomic
 
 
 def pyplot() -> Any:
@@ -21,9 +24,10 @@ def pyplot() -> Any:
 
 
 def save_figure(fig: Any, path: Path, dpi: float | None = None) -> None:
-    """Write the figure as ``path`` whole (via a temporary file), and close it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=dpi)
+    """Write the figure as a PNG at ``path`` whole (as every file relnet writes: via a
+    temporary file, fsync'd, renamed), and close it."""
+    png = io.BytesIO()
+    fig.savefig(png, dpi=dpi, format="png")
     pyplot().close(fig)
-    tmp.replace(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, png.getvalue())

@@ -14,6 +14,7 @@ import torch
 
 from relnet_marl import merge
 from relnet_marl.config import ConfigError, TrainConfig, validate
+from relnet_marl.envs import resolve_config
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.run.session import open_or_resume
 from relnet_marl.trainer import Trainer
@@ -113,6 +114,15 @@ def test_only_runs_that_differ_in_their_graph_alone_are_merged() -> None:
     own_streams.set("run.stream_seeds", {"2": 0})
     runs = {"g": own_graphs, "v0": _run(None), "s": own_streams, "vb": _run("b")}
     assert merge.groups(runs) == [["v0", "vb"], ["g"], ["s"]]
+
+
+def test_members_of_seeds_given_as_a_list_never_collide() -> None:
+    """``relnet reproduce --seeds 12,3,105``: run k's members are its seeds shifted by
+    k times one more than the largest, in the seeds' order, so no two runs share one."""
+    assert merge.member_seeds([12, 3, 105], 2) == [[12, 3, 105], [118, 109, 211]]
+    population = merge.merged_config([_run(None, run__seeds=(0, 2)), _run("b", run__seeds=(0, 2))])
+    assert population.run.seeds == (0, 2, 3, 5)
+    validate(resolve_config(population))
 
 
 def test_stream_seeds_must_name_members_and_seeds() -> None:

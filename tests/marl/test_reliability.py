@@ -196,6 +196,16 @@ def test_a_seed_whose_loss_turns_nan_fails_alone(capsys, settings: dict) -> None
         assert stats["mean"] == pytest.approx((expected[0] + expected[2]) / 2)
 
 
+def test_an_infinite_loss_fails_its_seed_as_a_nan_does(capsys) -> None:
+    config = TrainConfig()
+    config.set("run.seeds", "0,1,2")
+    config.set("network.hidden", "8")
+    trainer = Trainer(config)
+    trainer._check_finite(torch.tensor([0.5, float("inf"), float("-inf")]))
+    assert trainer.failed == {1: "non-finite loss at episode 1", 2: "non-finite loss at episode 1"}
+    assert "seed 2 failed: non-finite loss at episode 1" in capsys.readouterr().err
+
+
 def test_an_existing_run_is_never_overwritten(tmp_path, capsys) -> None:
     out = tmp_path / "run"
     args = [*TRAIN, "--episodes", "6", "--out", str(out)]
@@ -265,6 +275,26 @@ def test_disk_full_mid_run_keeps_the_previous_checkpoint(tmp_path, capsys, monke
     assert load_trainer(out).episode == 4  # the last complete checkpoint, still readable
     assert main([*args, "--resume"]) == 0
     assert json.loads((out / "summary.json").read_text())["episodes"] == 12
+
+
+def test_a_figure_is_on_disk_before_it_replaces_the_old_one(tmp_path, monkeypatch) -> None:
+    """Figures are written as every other file: a full disk at the fsync leaves the old
+    figure whole and no temporary file."""
+    from relnet_marl.figures import pyplot, save_figure
+
+    path = tmp_path / "curves.png"
+    path.write_bytes(b"the old figure")
+    fig, ax = pyplot().subplots()
+    ax.plot([0, 1])
+
+    def full(fd: int) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(directory.os, "fsync", full)
+    with pytest.raises(OSError, match="No space left on device"):
+        save_figure(fig, path)
+    assert path.read_bytes() == b"the old figure"
+    assert [p.name for p in tmp_path.iterdir()] == ["curves.png"]
 
 
 def test_an_unusable_out_directory_is_one_line(tmp_path, capsys) -> None:

@@ -64,6 +64,33 @@ def test_a_seed_trains_the_same_alone_and_in_a_population() -> None:
         assert final["per_seed"] == together_summary["final"][agent]["per_seed"][2:]
 
 
+def test_seeds_out_of_order_keep_the_configs_order_each_with_its_own_numbers() -> None:
+    """Seeds 11 then 2 (an env whose resets depend on the seed tells them apart): the
+    trainer, the summary and every per-seed list follow the config's order, and each
+    seed's numbers are those it has alone."""
+    odd = {"env__name": "tests.odd_env:parallel_env", "run__episodes": 3, "network__hidden": "8"}
+    both = Trainer(_config(run__seeds="11,2", **odd))
+    summary = both.train()
+    assert both.seeds == [11, 2]
+    assert summary["seeds"] == [11, 2]
+    alone = [Trainer(_config(run__seeds=s, **odd)).train() for s in ("11", "2")]
+    assert alone[0]["final"] != alone[1]["final"]  # the order is visible in the numbers
+    for agent, final in summary["final"].items():
+        assert final["per_seed"] == [a["final"][agent]["per_seed"][0] for a in alone]
+    assert summary["env_steps"] == [a["env_steps"][0] for a in alone]
+
+
+@pytest.mark.parametrize("episodes", [1, 3])
+def test_a_greedy_test_plays_run_test_episodes_episodes(monkeypatch, episodes: int) -> None:
+    trainer = Trainer(_config(run__seeds="0", run__test_episodes=episodes, network__hidden="8"))
+    played, greedy = [], trainer.collector.greedy_returns
+    monkeypatch.setattr(
+        trainer.collector, "greedy_returns", lambda rngs, n: played.append(n) or greedy(rngs, n)
+    )
+    trainer.test_episode()
+    assert played == [episodes]
+
+
 def test_vdn_with_relational_graph_a_is_exactly_the_plain_sum() -> None:
     relational = Trainer(_config(reward__graph="a", reward__aggregator="relational"))
     plain = Trainer(_config(reward__aggregator="sum"))

@@ -15,8 +15,10 @@ from pathlib import Path
 import pytest
 
 from relnet_marl.cli import main
-from relnet_marl.config import TrainConfig
+from relnet_marl.config import ConfigError, TrainConfig
+from relnet_marl.envs import resolve_config
 from relnet_marl.run import summary
+from relnet_marl.run.directory import RunDir
 from relnet_marl.workers import (
     planned_workers,
     split_seeds,
@@ -361,6 +363,26 @@ def test_the_default_split_is_one_worker_per_available_core_and_seed(tmp_path, m
     assert planned_workers(config, tmp_path / "new", resume=False) == 1
     config.set("run.workers", 2)
     assert planned_workers(config, tmp_path / "new", resume=False) == 2
+
+
+def _no_job(*args):
+    raise AssertionError("no job may start")
+
+
+def test_a_split_run_refuses_a_taken_directory_and_another_config_untouched(tmp_path) -> None:
+    """As one process does: a new split run into a directory that holds a run, or a resume
+    with another config, is refused before any file is written or any worker starts."""
+    config = TrainConfig()
+    config.set("run.seeds", "0,1")
+    RunDir(tmp_path).start(resolve_config(config))
+    before = (tmp_path / "config.json").read_bytes()
+    with pytest.raises(ConfigError, match="already holds a run"):
+        train_split(config, tmp_path, job=_no_job, workers=2)
+    config.set("learner.lr", 0.01)
+    with pytest.raises(ConfigError, match=r"differs in learner\.lr"):
+        train_split(config, tmp_path, resume=True, job=_no_job, workers=2)
+    assert (tmp_path / "config.json").read_bytes() == before
+    assert not (tmp_path / "workers").exists()
 
 
 def test_a_resumed_run_keeps_its_split(one_process: Path, tmp_path, monkeypatch) -> None:
