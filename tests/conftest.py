@@ -22,30 +22,33 @@ from relnet_envs.resource_grid.scenarios import SCENARIOS  # noqa: E402 (after t
 from tests import EVERY_CORE  # noqa: E402
 
 LONGEST_FIRST = (
-    "tests/marl/test_learning.py",  # minutes, in the slow tier
-    "tests/test_standard_benchmarks.py",
-    # the fast tier's modules of 4 s or more, by their seconds of a core (--durations=0,
-    # 2026-12-23, 350 s in all): the rest, 4 s or less each, even out the two cores' ends
-    "tests/marl/test_ray_backend.py",  # 47
-    "tests/marl/test_reliability.py",  # 36
-    "tests/marl/test_design.py",  # 28
-    "tests/cli/test_reproduce.py",  # 23
-    "tests/marl/test_numerics.py",  # 23
-    "tests/marl/test_workers.py",  # 21
-    "tests/cli/test_cli.py",  # 19
-    "tests/marl/test_seed_graphs.py",  # 19
-    "tests/marl/test_adapter.py",  # 14
-    "tests/marl/test_trainer.py",  # 13
-    "tests/envs/test_solver.py",  # 12
-    "tests/marl/test_third_party.py",  # 12
-    "tests/envs/test_vector_core.py",  # 12
-    "tests/marl/test_n_step.py",  # 10
-    "tests/cli/test_sweep.py",  # 10
-    "tests/cli/test_report.py",  # 7
-    "tests/envs/test_gymma.py",  # 7
-    "tests/envs/test_properties.py",  # 6
-    "tests/cli/test_examples.py",  # 6
-    "tests/marl/test_merge.py",  # 5
+    # by their seconds in the whole suite, slow tier included (--durations, 2026-12-23, 20
+    # minutes on 2 cores); the fast tier's own in brackets (350 s in all). Handed out in
+    # this order, the measured seconds sum to the same on both cores, in either tier; in
+    # the fast tier's order alone the whole suite's left one core 260 s behind the other
+    "tests/marl/test_learning.py",  # 712, slow tier only; two processes of its own
+    "tests/cli/test_results.py",  # 279
+    "tests/test_standard_benchmarks.py",  # 255, slow tier only
+    "tests/marl/test_numerics.py",  # 214 (23)
+    "tests/marl/test_design.py",  # 132 (28)
+    "tests/marl/test_workers.py",  # 85 (21)
+    "tests/marl/test_reliability.py",  # 56 (36)
+    "tests/marl/test_ray_backend.py",  # 49 (47)
+    "tests/cli/test_reproduce.py",  # 44 (23)
+    "tests/cli/test_examples.py",  # 42 (6)
+    "tests/marl/test_seed_graphs.py",  # 21 (19)
+    "tests/marl/test_adapter.py",  # 19 (14)
+    "tests/cli/test_cli.py",  # 18 (19)
+    "tests/marl/test_trainer.py",  # 14 (13)
+    "tests/marl/test_third_party.py",  # 14 (12)
+    "tests/envs/test_solver.py",  # 12 (12)
+    "tests/cli/test_sweep.py",  # 10 (10)
+    "tests/marl/test_n_step.py",  # 10 (10)
+    "tests/envs/test_vector_core.py",  # 9 (12)
+    "tests/cli/test_report.py",  # 5 (7)
+    "tests/envs/test_gymma.py",  # 5 (7)
+    "tests/marl/test_merge.py",  # 5 (5)
+    "tests/envs/test_properties.py",  # 4 (6)
 )
 """Modules longest first (longest processing time first: the two cores end together)."""
 

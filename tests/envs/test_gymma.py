@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from importlib.util import find_spec
 
 import gymnasium
 import numpy as np
@@ -17,8 +18,13 @@ from relnet_marl.envs import lookup, make_vec_env
 from relnet_marl.vec_env import EnvError
 from tests.conftest import interrupted_then_resumed
 
-lbforaging = pytest.importorskip("lbforaging")
-rware = pytest.importorskip("rware")
+PACKAGES = find_spec("lbforaging") is not None and find_spec("rware") is not None
+needs_packages = pytest.mark.skipif(not PACKAGES, reason="lbforaging and rware: the test extra")
+"""On the tests that step LBF or RWARE themselves; the toy envs' tests (termination,
+truncation, the agents' order) run without them."""
+if PACKAGES:
+    import lbforaging  # noqa: F401  (registers LBF's ids with gymnasium)
+    import rware  # noqa: F401  (registers RWARE's ids)
 LBF, RWARE = "Foraging-8x8-2p-2f-coop-v3", "rware-tiny-2ag-v2"
 
 
@@ -53,12 +59,20 @@ class ToyTeam(gymnasium.Env):
 gymnasium.register("ToyTeam-v0", entry_point=ToyTeam)
 
 
-@pytest.mark.parametrize("env_id", [LBF, RWARE, "ToyTeam-v0"])
+@pytest.mark.parametrize(
+    "env_id",
+    [
+        pytest.param(LBF, marks=needs_packages),
+        pytest.param(RWARE, marks=needs_packages),
+        "ToyTeam-v0",
+    ],
+)
 def test_pettingzoo_api_and_seed_tests(env_id) -> None:
     parallel_api_test(GymmaParallelEnv(env_id), num_cycles=100)
     parallel_seed_test(lambda: GymmaParallelEnv(env_id))
 
 
+@needs_packages
 @pytest.mark.parametrize(("env_id", "limit"), [(LBF, 50), (RWARE, 500)])
 def test_the_packages_step_limit_is_a_truncation_not_a_termination(env_id, limit) -> None:
     """lbforaging and rware report their step limit as ``terminated``: standing still
@@ -108,6 +122,7 @@ def test_the_trainer_bootstraps_at_the_limit_and_not_after_a_termination() -> No
     assert ends[0][2][1].tolist() == [False, True]  # copy 1's agent_1 terminated at step 1
 
 
+@needs_packages
 @pytest.mark.parametrize("spec", [f"lbforaging:{LBF}", f"rware:{RWARE}"])
 def test_module_and_id_train_resume_and_evaluate(tmp_path, capsys, monkeypatch, spec) -> None:
     """``--env module:EnvId`` with no wrapper: a run, its resumed twin's bytes, eval."""
@@ -132,7 +147,11 @@ def test_module_and_id_train_resume_and_evaluate(tmp_path, capsys, monkeypatch, 
     ("spec", "message"),
     [
         ("CartPole-v1", "CartPole-v1 is not a multi-agent env: its spaces are Box and Discrete"),
-        ("lbforaging:Nope-v0", "'lbforaging' has no callable 'Nope-v0' and registers no"),
+        pytest.param(
+            "lbforaging:Nope-v0",
+            "'lbforaging' has no callable 'Nope-v0' and registers no",
+            marks=needs_packages,
+        ),
     ],
 )
 def test_what_is_not_a_multi_agent_gymnasium_env_is_named(tmp_path, capsys, spec, message) -> None:
@@ -143,12 +162,14 @@ def test_what_is_not_a_multi_agent_gymnasium_env_is_named(tmp_path, capsys, spec
     assert message in err
 
 
+@needs_packages
 def test_a_registered_id_is_found_without_its_module() -> None:
     assert lookup(LBF).make().possible_agents == ["agent_0", "agent_1"]
     with pytest.raises(EnvError, match="unknown env"):
         lookup("Foraging-no-such-task-v3")
 
 
+@needs_packages
 def test_a_seeded_reset_does_not_depend_on_the_episodes_before() -> None:
     """lbforaging places players beside where the last episode left the others: the
     wrapper's seeded reset must give the same start whatever came before."""
