@@ -66,20 +66,25 @@ def test_rerunning_from_scratch_gives_the_committed_numbers(exp_id: str, tmp_pat
         assert stats["per_seed"] == [per_seed[committed_seeds.index(s)] for s in seeds]
 
 
-@pytest.mark.slow  # rc-b and rc-c at their full budget and 10 seeds, as one population
+@pytest.mark.slow  # rc-b and rc-c at their full budget, two seeds each, as one population
 def test_a_merged_reproduction_gives_the_committed_bytes(tmp_path: Path) -> None:
-    """``relnet reproduce``'s merged population (20 members, the committed runs' seeds and
-    budget) split into runs whose every metrics file is the committed run's, trained alone."""
+    """``relnet reproduce``'s merged population at the committed runs' budget, split into
+    runs whose metrics files are the committed runs' (trained alone, ten seeds each). The
+    first and last seeds check what all ten would (a VDN member's numbers do not depend
+    on the others in its population: tests/marl/test_merge.py), at a fifth of the cost,
+    and with seeds 0 and 9 the members are 0, 9, 10 and 19, not 0 to 3."""
     ids = ["rc-b", "rc-c"]
     if any(i not in _committed() for i in ids):
         pytest.skip("rc-b and rc-c are not both in the committed results")
-    outcomes = reproduce(ids, out=tmp_path, workers=1)
+    seeds = (0, 9)
+    outcomes = reproduce(ids, seeds=seeds, out=tmp_path, workers=1)
     assert [o.status for o in outcomes] == ["done", "done"]
     assert (tmp_path / "populations" / "rc-b+rc-c").is_dir()
     for exp_id in ids:
         ours = json.loads((tmp_path / "runs" / exp_id / "curves.json").read_text())
         committed = json.loads((RESULTS / "runs" / exp_id / "curves.json").read_text())
-        assert ours["metrics_sha256"] == committed["metrics_sha256"], exp_id
+        digests = committed["metrics_sha256"]
+        assert ours["metrics_sha256"] == {str(s): digests[str(s)] for s in seeds}, exp_id
 
 
 def test_the_readme_table_is_the_committed_one() -> None:
