@@ -673,6 +673,27 @@ BUGS: list[tuple] = [
         "    path.write_bytes(png.getvalue())\n",
         ["tests/marl/test_reliability.py::test_a_figure_is_on_disk_before_it_replaces_the_old_one"],
     ),
+    (
+        "a resumed run's cost starts again from nothing, the earlier sittings' dropped",
+        "relnet_marl/run/logger.py",
+        "        self._cost = dict(cost) if cost else"
+        ' {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}\n',
+        '        self._cost = {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}\n',
+        [
+            "tests/marl/test_run_directory.py"
+            "::test_a_runs_cost_adds_up_over_the_sittings_that_trained_it"
+        ],
+    ),
+    (
+        "a finished job of an older relnet, opened again, replaces its count with nothing",
+        "relnet_marl/reproduce.py",
+        '        if job["episodes"] >= self.data["jobs"].get(key, {}).get("episodes", 0):\n',
+        "        if True:\n",
+        [
+            "tests/cli/test_reproduce.py"
+            "::test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count"
+        ],
+    ),
 ]
 
 

@@ -71,11 +71,11 @@ def train_merged(
 
 class Timing:
     """``OUT/timing.json``: what each job of a reproduction cost, written as each finishes
-    (so a reproduction killed later keeps them). Per job: the episodes, wall and CPU time
-    of the sittings that finished it (a job killed mid-sitting resumes from its last
-    checkpoint, and only the finishing sitting's part is counted: ``episodes`` below its
-    budget says so); per sitting: its date, backend, workers and wall time (None: it was
-    interrupted)."""
+    (so a reproduction killed later keeps them). Per job: its episodes and its wall and CPU
+    time over every sitting that trained it, each up to its last checkpoint (the
+    checkpoint carries the count: ``RunLogger.cost``); ``episodes`` below the budget: the
+    count starts at a checkpoint of an older relnet, which did not carry it. Per sitting:
+    its date, backend, workers and wall time (None: it was interrupted)."""
 
     def __init__(self, out: Path, backend: str, workers: int) -> None:
         self.path = out / TIMING
@@ -89,10 +89,15 @@ class Timing:
         self._write()
 
     def job(self, key: str, trained: Trained) -> None:
-        job = self.data["jobs"].setdefault(key, {"episodes": 0, "wall_s": 0.0, "cpu_s": 0.0})
-        job["episodes"] += trained.episodes
-        job["wall_s"] = round(job["wall_s"] + trained.wall_s, 2)
-        job["cpu_s"] = round(job["cpu_s"] + trained.cpu_s, 2)
+        cost = trained.cost
+        job = {
+            "episodes": trained.resumed_from + trained.episodes - int(cost["from"]),
+            "wall_s": cost["wall_s"],
+            "cpu_s": cost["cpu_s"],
+        }
+        # a finished job of an older relnet, opened again, counts nothing: keep its count
+        if job["episodes"] >= self.data["jobs"].get(key, {}).get("episodes", 0):
+            self.data["jobs"][key] = job
         self.sitting["jobs"].append(key)
         self._write()
 

@@ -68,6 +68,8 @@ class Trained:
     cpu_s: float
     """Its process's CPU time while training: with one torch thread, its wall time on a
     core of its own, whatever else the machine ran beside it."""
+    cost: dict[str, float]
+    """The run's whole cost, this sitting's and the earlier ones' (``RunLogger.cost``)."""
 
 
 def train_timed(run: OpenRun, progress: bool = False) -> Trained:
@@ -75,7 +77,8 @@ def train_timed(run: OpenRun, progress: bool = False) -> Trained:
     start, wall, cpu = run.trainer.episode, time.perf_counter(), time.process_time()
     run.train(progress=progress)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    return Trained(start, run.trainer.episode - start, round(wall, 2), round(cpu, 2))
+    assert run.cost is not None  # set by run.train
+    return Trained(start, run.trainer.episode - start, round(wall, 2), round(cpu, 2), run.cost)
 
 
 DirJob = tuple[Callable[..., Trained], tuple, Path]

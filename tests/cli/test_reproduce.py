@@ -18,6 +18,7 @@ from relnet_marl.envs import resolve_config
 from relnet_marl.experiments import EXPERIMENTS
 from relnet_marl.report import build_report
 from relnet_marl.reproduce import reproduce
+from relnet_marl.run.directory import RunDir
 from relnet_marl.run.session import open_or_resume
 from relnet_marl.trainer import Trainer
 from tests import processes
@@ -148,6 +149,22 @@ def test_timing_records_each_jobs_episodes_and_cost(local_run: Path) -> None:
     assert sitting["wall_s"] >= max(job["wall_s"] for job in timing["jobs"].values())
 
 
+def test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count(tmp_path) -> None:
+    """A job resumed from episode 12 and finished at 20 counts all 20 episodes' cost (its
+    checkpoint carried the first sitting's); a finished job of an older relnet, opened
+    again, counts nothing from its checkpoint on, so its count stays."""
+    from relnet_marl.reproduce import Timing
+    from relnet_marl.workers import Trained
+
+    timing = Timing(tmp_path, "local", 2)
+    timing.data["jobs"]["old"] = {"episodes": 40, "wall_s": 9.0, "cpu_s": 8.0}
+    timing.job("old", Trained(40, 0, 0.1, 0.1, {"cpu_s": 0.1, "wall_s": 0.1, "from": 40}))
+    timing.job("new", Trained(12, 8, 2.0, 1.5, {"cpu_s": 4.0, "wall_s": 5.0, "from": 0}))
+    jobs = json.loads((tmp_path / "timing.json").read_text())["jobs"]
+    assert jobs["old"] == {"episodes": 40, "wall_s": 9.0, "cpu_s": 8.0}
+    assert jobs["new"] == {"episodes": 20, "wall_s": 5.0, "cpu_s": 4.0}
+
+
 def test_finished_runs_are_kept(local_run: Path) -> None:
     before = (local_run / "runs" / "rc-c" / "summary.json").stat().st_mtime_ns
     outcomes = reproduce(["rc-c"], out=local_run, backend="local", **TINY)
@@ -265,12 +282,15 @@ def test_an_interrupted_experiment_resumes_from_its_checkpoint(
     with pytest.raises(KeyboardInterrupt):
         run.train()
     monkeypatch.undo()
+    first = torch.load(run.dir / RunDir.CHECKPOINT, weights_only=True)
     messages: list[str] = []
     outcomes = reproduce(["rc-c"], out=tmp_path, backend="local", log=messages.append, **TINY)
     assert [o.status for o in outcomes] == ["done"]
     assert "rc-c: done (resumed from episode 12)" in messages
-    # the sitting that finished it counts the 8 episodes it trained, not the 12 before
-    assert json.loads((tmp_path / "timing.json").read_text())["jobs"]["rc-c"]["episodes"] == 8
+    # its cost covers both sittings: the first's up to its checkpoint at 12, then the rest
+    job = json.loads((tmp_path / "timing.json").read_text())["jobs"]["rc-c"]
+    assert job["episodes"] == TINY["episodes"]
+    assert job["cpu_s"] > first["cost"]["cpu_s"] > 0
     assert per_seed(tmp_path)["rc-c"] == per_seed(local_run)["rc-c"]
     for name in ("summary.json", "metrics_seed0.csv", "metrics_seed1.csv"):
         assert (run.dir / name).read_bytes() == (local_run / "runs" / "rc-c" / name).read_bytes()
@@ -386,7 +406,9 @@ def test_experiments_that_differ_in_their_graph_train_as_one_population(
     for name in [*names, "metrics_seed0.csv", "metrics_seed1.csv"]:
         assert (run / name).read_bytes() == (ref / name).read_bytes(), name
     state = torch.load(run / "checkpoint.pt", weights_only=True)
-    assert differences(state, torch.load(ref / "checkpoint.pt", weights_only=True)) == []
+    alone = torch.load(ref / "checkpoint.pt", weights_only=True)
+    del alone["cost"]  # a separate run's own; a member's share of its population's has none
+    assert differences(state, alone) == []
     again = reproduce(["rc-b", "rc-c"], out=tmp_path, log=messages.append, **TINY)
     assert [o.status for o in again] == ["kept", "kept"]
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 from pathlib import Path
 
 import pytest
@@ -112,3 +113,53 @@ def test_metrics_files_and_groups_are_listed_in_seed_order(tmp_path) -> None:
         run.part(k).path.mkdir(parents=True)
     (run / "workers" / "notes").mkdir()
     assert [p.path.name for p in run.parts()] == ["0", "1", "9", "10"]
+
+
+class _Clock:
+    """A stand-in for ``time.process_time`` and ``perf_counter``: 1 s more at every read."""
+
+    def __init__(self, start: float) -> None:
+        self.now = start
+
+    def __call__(self) -> float:
+        self.now += 1.0
+        return self.now
+
+
+def test_a_runs_cost_adds_up_over_the_sittings_that_trained_it(tmp_path, monkeypatch) -> None:
+    """Killed after episode 10 (last checkpoint at 8), resumed: the cost is the first
+    sitting's up to its checkpoint plus the second's, each read on the logger's clock
+    (its start and every checkpoint: 4, 8, then 12), counted from episode 0."""
+    from relnet_marl.run import logger
+    from relnet_marl.run.logger import RunLogger
+
+    config = TrainConfig()
+    for key, value in {"run.seeds": "0", "run.episodes": 12, "run.checkpoint_every": 4}.items():
+        config.set(key, value)
+    config.set("network.hidden", "8")
+    monkeypatch.setattr(logger, "process_time", _Clock(100.0))
+    monkeypatch.setattr(logger, "perf_counter", _Clock(500.0))
+    log_episode = RunLogger.episode
+
+    def killed_after_ten(self, record):
+        log_episode(self, record)
+        if record.episode == 10:
+            raise KeyboardInterrupt
+
+    run = open_or_resume(config, tmp_path, "refuse")
+    with monkeypatch.context() as m:
+        m.setattr(RunLogger, "episode", killed_after_ten)
+        with pytest.raises(KeyboardInterrupt):
+            run.train()
+    first = torch.load(tmp_path / RunDir.CHECKPOINT, weights_only=True)
+    assert (first["episode"], first["cost"]) == (8, {"cpu_s": 2.0, "wall_s": 2.0, "from": 0})
+    older = tmp_path.parent / f"{tmp_path.name}-older"  # as an older relnet left it
+    shutil.copytree(tmp_path, older)
+    torch.save({k: v for k, v in first.items() if k != "cost"}, older / RunDir.CHECKPOINT)
+    resumed = open_or_resume(config, older, "resume")
+    resumed.train()
+    assert resumed.cost == {"cpu_s": 2.0, "wall_s": 2.0, "from": 8}  # counted from there
+    resumed = open_or_resume(config, tmp_path, "resume")
+    resumed.train()
+    assert resumed.cost == {"cpu_s": 4.0, "wall_s": 4.0, "from": 0}  # checkpoint 12, the end
+    assert torch.load(tmp_path / RunDir.CHECKPOINT, weights_only=True)["cost"]["cpu_s"] == 3.0

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from time import perf_counter, process_time
 from typing import Any
 
 from relnet_marl.run.directory import RunDir
@@ -16,6 +17,7 @@ class RunLogger:
     ``resume_at``: the metrics files' lengths at the checkpoint the run resumed from
     (``checkpoint.pt``'s ``metrics_bytes``); the rows after it are cut. ``episode``: the
     episode the run resumes at (its checkpoint's); TensorBoard drops the events after it.
+    ``cost``: that checkpoint's (``checkpoint.pt``'s ``cost``, see ``cost``).
     """
 
     def __init__(
@@ -26,8 +28,12 @@ class RunLogger:
         tensorboard: bool,
         resume_at: Sequence[int] | None = None,
         episode: int = 0,
+        cost: Mapping[str, float] | None = None,
     ) -> None:
         self.dir, self.agents = run_dir, tuple(agents)
+        # a checkpoint of relnet before 2026-12-23 (fourth sitting) has no cost: counted from it
+        self._cost = dict(cost) if cost else {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}
+        self._started = (process_time(), perf_counter())
         paths = [run_dir.metrics_path(s) for s in seeds]
         self._metrics = MetricsWriter(paths, agents, resume_at)
         self._tb = None
@@ -56,7 +62,23 @@ class RunLogger:
         The metrics are flushed to disk first, so the checkpoint never points past what
         the files hold; a crash loses at most the episodes since this call.
         """
-        self.dir.write_checkpoint({**state, "metrics_bytes": self._metrics.sync()})
+        self.dir.write_checkpoint(
+            {**state, "metrics_bytes": self._metrics.sync(), "cost": self.cost()}
+        )
+
+    def cost(self) -> dict[str, float]:
+        """What the run has cost so far, over every sitting that trained it (each up to
+        its last checkpoint: what a killed sitting trained after that is not counted, and
+        is trained again): its processes' CPU time (``cpu_s``: with one torch
+        thread, the wall time it would take on a core of its own), their wall time, and
+        the episode the count starts from (``from``: 0, or the checkpoint a run of an
+        older relnet was resumed from)."""
+        cpu, wall = process_time() - self._started[0], perf_counter() - self._started[1]
+        return {
+            "cpu_s": round(self._cost["cpu_s"] + cpu, 2),
+            "wall_s": round(self._cost["wall_s"] + wall, 2),
+            "from": self._cost["from"],
+        }
 
     def finish(self, summary: dict[str, Any]) -> None:
         self._metrics.close()

@@ -40,6 +40,9 @@ class OpenRun:
     dir: RunDir
     resume_at: list[int] | None = None
     """The metrics files' lengths at the checkpoint resumed from (None: a new run)."""
+    cost: dict[str, float] | None = None
+    """What the run had cost at that checkpoint (``RunLogger.cost``), then, once ``train``
+    returns, at its end."""
 
     @property
     def resumed(self) -> bool:
@@ -62,8 +65,11 @@ class OpenRun:
             trainer.config.run.tensorboard,
             self.resume_at,
             trainer.episode,
+            self.cost,
         )
-        return trainer.train(logger, progress=progress)
+        summary = trainer.train(logger, progress=progress)
+        self.cost = logger.cost()
+        return summary
 
 
 def new_run(trainer: Trainer, directory: str | Path) -> OpenRun:
@@ -74,11 +80,12 @@ def new_run(trainer: Trainer, directory: str | Path) -> OpenRun:
     return OpenRun(trainer, run_dir)
 
 
-def _load(run_dir: RunDir) -> tuple[Trainer, list[int] | None]:
+def _load(run_dir: RunDir) -> tuple[Trainer, dict[str, Any]]:
+    """The trainer at the last checkpoint, and that checkpoint's own state."""
     config, graph, state = run_dir.read()
     trainer = Trainer(config, graph=graph)
     trainer.load_state_dict(state, source=str(run_dir / RunDir.CHECKPOINT))
-    return trainer, state.get("metrics_bytes")
+    return trainer, state
 
 
 def load_trainer(run_dir: str | Path) -> Trainer:
@@ -91,10 +98,10 @@ def _resume(config: ResolvedConfig, run_dir: RunDir) -> OpenRun:
         run_dir.clear()
         return OpenRun(Trainer(config), run_dir)
     run_dir.check_same_run(config)  # before the trainer is built: another run's is not
-    trainer, resume_at = _load(run_dir)
-    if resume_at is None:
+    trainer, state = _load(run_dir)
+    if state.get("metrics_bytes") is None:
         raise ValueError(f"{str(run_dir)!r}: its checkpoint does not record the metrics' length")
-    return OpenRun(trainer, run_dir, resume_at)
+    return OpenRun(trainer, run_dir, state["metrics_bytes"], state.get("cost"))
 
 
 def open_or_resume(
