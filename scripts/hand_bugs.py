@@ -676,8 +676,7 @@ BUGS: list[tuple] = [
     (
         "a resumed run's cost starts again from nothing, the earlier sittings' dropped",
         "relnet_marl/run/logger.py",
-        "        self._cost = dict(cost) if cost else"
-        ' {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}\n',
+        '        self._cost: Cost = cost or {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}\n',
         '        self._cost = {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}\n',
         [
             "tests/marl/test_run_directory.py"
@@ -687,7 +686,7 @@ BUGS: list[tuple] = [
     (
         "a finished job of an older relnet, opened again, replaces its count with nothing",
         "relnet_marl/reproduce.py",
-        '        if job["episodes"] >= self.data["jobs"].get(key, {}).get("episodes", 0):\n',
+        '        if job["episodes"] > 0 or key not in self.data["jobs"]:\n',
         "        if True:\n",
         [
             "tests/cli/test_reproduce.py"

@@ -9,7 +9,8 @@ separate populations (docs/speed.md). A member's numbers do not depend on the ot
 its population (every parameter, Adam moment, replay ring and stream is its own), so
 ``split`` writes each run's directory with the bytes a separate run of it writes: its
 config, graph, metrics and summary, and a checkpoint of its members alone
-(``Trainer.members_state``) that ``relnet eval`` and ``--resume`` read like any other.
+(``Trainer.members_state``) that ``relnet eval`` and ``--resume`` read like any other; it
+carries no cost (``RunLogger.cost``), which is the population's.
 TensorBoard logs stay in the population's directory.
 """
 

@@ -96,7 +96,7 @@ class Timing:
             "cpu_s": cost["cpu_s"],
         }
         # a finished job of an older relnet, opened again, counts nothing: keep its count
-        if job["episodes"] >= self.data["jobs"].get(key, {}).get("episodes", 0):
+        if job["episodes"] > 0 or key not in self.data["jobs"]:
             self.data["jobs"][key] = job
         self.sitting["jobs"].append(key)
         self._write()

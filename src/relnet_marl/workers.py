@@ -44,6 +44,7 @@ from relnet_marl.run import summary
 from relnet_marl.run.directory import RunDir
 
 if TYPE_CHECKING:
+    from relnet_marl.run.logger import Cost
     from relnet_marl.run.session import OpenRun
 
 MAX_RETRIES = 3
@@ -64,21 +65,17 @@ class Trained:
     """The episode it resumed from (0: from scratch)."""
     episodes: int
     """Episodes it trained now (its budget less ``resumed_from``)."""
-    wall_s: float
-    cpu_s: float
-    """Its process's CPU time while training: with one torch thread, its wall time on a
-    core of its own, whatever else the machine ran beside it."""
-    cost: dict[str, float]
-    """The run's whole cost, this sitting's and the earlier ones' (``RunLogger.cost``)."""
+    cost: Cost
+    """The run's whole cost, this sitting's and the earlier ones' (``RunLogger.cost``):
+    its processes' CPU time (with one torch thread, its wall time on a core of its own,
+    whatever else the machine ran beside it) and their wall time."""
 
 
 def train_timed(run: OpenRun, progress: bool = False) -> Trained:
-    """Train the rest of ``run``'s budget, timed."""
-    start, wall, cpu = run.trainer.episode, time.perf_counter(), time.process_time()
-    run.train(progress=progress)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    assert run.cost is not None  # set by run.train
-    return Trained(start, run.trainer.episode - start, round(wall, 2), round(cpu, 2), run.cost)
+    """Train the rest of ``run``'s budget; what it trained and what it cost."""
+    start = run.trainer.episode
+    cost = run.train_costed(progress=progress)
+    return Trained(start, run.trainer.episode - start, cost)
 
 
 DirJob = tuple[Callable[..., Trained], tuple, Path]
@@ -111,7 +108,9 @@ def _pool_context() -> BaseContext:
     if not linux or _fork_server_owner[0] != os.getpid():
         return get_context("spawn")
     context = get_context("forkserver")
-    context.set_forkserver_preload(FORK_SERVER_PRELOAD)
+    # a driver run with -E or -I passes it on, and its server cannot be given its path
+    own = sys.flags.ignore_environment
+    context.set_forkserver_preload([m for m in FORK_SERVER_PRELOAD if not own or "relnet" not in m])
     _ensure_fork_server(sys.path)
     return context
 
@@ -123,15 +122,19 @@ def _ensure_fork_server(path: Sequence[str]) -> None:
     the checkout a driver put on its path). ``PYTHONPATH`` is the one way in."""
     from multiprocessing import forkserver
 
-    saved = os.environ.get("PYTHONPATH")
-    os.environ["PYTHONPATH"] = os.pathsep.join(path)
-    try:
-        forkserver.ensure_running()
-    finally:
-        if saved is None:
-            del os.environ["PYTHONPATH"]
-        else:
-            os.environ["PYTHONPATH"] = saved
+    with _ENVIRON_LOCK:  # two threads opening pools must not restore each other's value
+        saved = os.environ.get("PYTHONPATH")
+        os.environ["PYTHONPATH"] = os.pathsep.join(os.path.abspath(p) for p in path)
+        try:
+            forkserver.ensure_running()
+        finally:
+            if saved is None:
+                del os.environ["PYTHONPATH"]
+            else:
+                os.environ["PYTHONPATH"] = saved
+
+
+_ENVIRON_LOCK = threading.Lock()
 
 
 class _DriverFd:
@@ -154,17 +157,13 @@ def _detached(dup: Any) -> int:
     return dup.detach()
 
 
-def _start_worker(stdout: int | None, stderr: int | None, relnet_at: str) -> None:
+def _start_worker(stdout: int | None, stderr: int | None) -> None:
     """Every local worker's initializer. It ends itself once its driver is gone (killed
     with SIGKILL, say), idle or not: an orphan would go on writing into the run directory
     while a resumed run trains the same group again, and would keep the fork server alive.
     A forked worker also writes where its driver wrote as its pool started (``stdout``,
     ``stderr``), not where the fork server did at its own start (a progress bar lost once
-    the driver's stderr is elsewhere). It refuses to run a driver's jobs with another copy of
-    relnet than the driver's (``relnet_at``), which its server imported."""
-    here = sys.modules["relnet_marl"].__file__
-    if here != relnet_at:
-        raise RuntimeError(f"this worker's relnet is {here}, its driver's {relnet_at}")
+    the driver's stderr is elsewhere)."""
     driver = multiprocessing.parent_process()  # forked or spawned, the driver's pipe
     if driver is not None:
 
@@ -183,14 +182,20 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     context = _pool_context()
     forked = context.get_start_method() == "forkserver"
     fds = (_DriverFd(1), _DriverFd(2)) if forked else (None, None)  # spawned: its own
-    relnet_at = sys.modules["relnet_marl"].__file__
-    return ProcessPoolExecutor(workers, context, _start_worker, (*fds, relnet_at))
+    return ProcessPoolExecutor(workers, context, _start_worker, fds)
 
 
-def _in_environment(environ: dict[str, str], fn: Callable[..., Any], *args: Any) -> Any:
+def _in_environment(
+    environ: dict[str, str], relnet_at: str, fn: Callable[..., Any], *args: Any
+) -> Any:
     """``fn(*args)`` in the environment of the process that submitted it. A forked worker
     starts with the fork server's, taken when it started; a spawned worker's is its
-    driver's of the moment, and so must a forked one's be (numerics, mutation testing)."""
+    driver's of the moment, and so must a forked one's be (numerics, mutation testing).
+    A job refuses to run on another copy of relnet than its driver's (``relnet_at``), one
+    the fork server could have imported: a job's error, named, not a worker's death."""
+    here = sys.modules["relnet_marl"].__file__
+    if here != relnet_at:
+        raise RuntimeError(f"this worker runs the relnet at {here}, its driver {relnet_at}")
     os.environ.clear()
     os.environ.update(environ)
     return fn(*args)
@@ -214,10 +219,10 @@ def run_jobs(
     while todo:
         # A worker that dies breaks its whole pool: every job it took down goes again.
         again = []
-        environ = dict(os.environ)
+        environ, relnet_at = dict(os.environ), sys.modules["relnet_marl"].__file__
         with _pool(workers) as pool:
             futures = {
-                pool.submit(_in_environment, environ, jobs[key][0], *jobs[key][1]): key
+                pool.submit(_in_environment, environ, relnet_at, jobs[key][0], *jobs[key][1]): key
                 for key in todo
             }
             for future in as_completed(futures):

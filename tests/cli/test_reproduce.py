@@ -152,17 +152,21 @@ def test_timing_records_each_jobs_episodes_and_cost(local_run: Path) -> None:
 def test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count(tmp_path) -> None:
     """A job resumed from episode 12 and finished at 20 counts all 20 episodes' cost (its
     checkpoint carried the first sitting's); a finished job of an older relnet, opened
-    again, counts nothing from its checkpoint on, so its count stays."""
+    again, counts nothing from its checkpoint on, so its count stays; a stale job trained
+    anew replaces its old count."""
     from relnet_marl.reproduce import Timing
     from relnet_marl.workers import Trained
 
     timing = Timing(tmp_path, "local", 2)
     timing.data["jobs"]["old"] = {"episodes": 40, "wall_s": 9.0, "cpu_s": 8.0}
-    timing.job("old", Trained(40, 0, 0.1, 0.1, {"cpu_s": 0.1, "wall_s": 0.1, "from": 40}))
-    timing.job("new", Trained(12, 8, 2.0, 1.5, {"cpu_s": 4.0, "wall_s": 5.0, "from": 0}))
+    timing.data["jobs"]["rerun"] = {"episodes": 20000, "wall_s": 900.0, "cpu_s": 800.0}
+    timing.job("old", Trained(40, 0, {"cpu_s": 0.1, "wall_s": 0.1, "from": 40}))
+    timing.job("new", Trained(12, 8, {"cpu_s": 4.0, "wall_s": 5.0, "from": 0}))
+    timing.job("rerun", Trained(0, 200, {"cpu_s": 7.0, "wall_s": 8.0, "from": 0}))  # stale: anew
     jobs = json.loads((tmp_path / "timing.json").read_text())["jobs"]
     assert jobs["old"] == {"episodes": 40, "wall_s": 9.0, "cpu_s": 8.0}
     assert jobs["new"] == {"episodes": 20, "wall_s": 5.0, "cpu_s": 4.0}
+    assert jobs["rerun"] == {"episodes": 200, "wall_s": 8.0, "cpu_s": 7.0}
 
 
 def test_finished_runs_are_kept(local_run: Path) -> None:

@@ -69,7 +69,7 @@ def _assert_same_run(a: Path, b: Path) -> None:
 @pytest.mark.parametrize(
     ("kind", "episodes", "every"),
     [
-        pytest.param("mlp", 60, 20, id="mlp"),
+        pytest.param("mlp", 100, 20, id="mlp"),
         pytest.param("gru", 60, 10, id="gru", marks=pytest.mark.slow),  # in-process: below
     ],
 )
@@ -93,7 +93,7 @@ def test_sigkill_then_resume_is_bit_identical_to_an_uninterrupted_run(
     while not (killed / "checkpoint.pt").exists() and proc.poll() is None:
         assert time.monotonic() < deadline, "no checkpoint within 300 s"
         time.sleep(0.02)
-    time.sleep(random.uniform(0.0, 0.5))  # somewhere after the first checkpoint
+    time.sleep(random.uniform(0.0, 0.3))  # somewhere after the first checkpoint
     proc.send_signal(signal.SIGKILL)
     assert proc.wait() == -signal.SIGKILL, "the run finished before it could be killed"
     assert not (killed / "summary.json").exists()

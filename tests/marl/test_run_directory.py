@@ -146,20 +146,18 @@ def test_a_runs_cost_adds_up_over_the_sittings_that_trained_it(tmp_path, monkeyp
         if record.episode == 10:
             raise KeyboardInterrupt
 
-    run = open_or_resume(config, tmp_path, "refuse")
+    run_dir, older = tmp_path / "run", tmp_path / "older"
+    run = open_or_resume(config, run_dir, "refuse")
     with monkeypatch.context() as m:
         m.setattr(RunLogger, "episode", killed_after_ten)
         with pytest.raises(KeyboardInterrupt):
             run.train()
-    first = torch.load(tmp_path / RunDir.CHECKPOINT, weights_only=True)
+    first = torch.load(run_dir / RunDir.CHECKPOINT, weights_only=True)
     assert (first["episode"], first["cost"]) == (8, {"cpu_s": 2.0, "wall_s": 2.0, "from": 0})
-    older = tmp_path.parent / f"{tmp_path.name}-older"  # as an older relnet left it
-    shutil.copytree(tmp_path, older)
+    shutil.copytree(run_dir, older)  # as an older relnet would have left it: no cost
     torch.save({k: v for k, v in first.items() if k != "cost"}, older / RunDir.CHECKPOINT)
-    resumed = open_or_resume(config, older, "resume")
-    resumed.train()
-    assert resumed.cost == {"cpu_s": 2.0, "wall_s": 2.0, "from": 8}  # counted from there
-    resumed = open_or_resume(config, tmp_path, "resume")
-    resumed.train()
-    assert resumed.cost == {"cpu_s": 4.0, "wall_s": 4.0, "from": 0}  # checkpoint 12, the end
-    assert torch.load(tmp_path / RunDir.CHECKPOINT, weights_only=True)["cost"]["cpu_s"] == 3.0
+    cost = open_or_resume(config, older, "resume").train_costed()
+    assert cost == {"cpu_s": 2.0, "wall_s": 2.0, "from": 8}  # counted from there
+    cost = open_or_resume(config, run_dir, "resume").train_costed()
+    assert cost == {"cpu_s": 4.0, "wall_s": 4.0, "from": 0}  # checkpoint 12, then the end
+    assert torch.load(run_dir / RunDir.CHECKPOINT, weights_only=True)["cost"]["cpu_s"] == 3.0

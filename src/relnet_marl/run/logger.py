@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from time import perf_counter, process_time
-from typing import Any
+from typing import Any, TypedDict
 
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.metrics import EpisodeRecord, MetricsWriter
+
+Cost = TypedDict("Cost", {"cpu_s": float, "wall_s": float, "from": int})
+"""What a run has cost over the sittings that trained it (``RunLogger.cost``)."""
 
 
 class RunLogger:
@@ -28,11 +31,11 @@ class RunLogger:
         tensorboard: bool,
         resume_at: Sequence[int] | None = None,
         episode: int = 0,
-        cost: Mapping[str, float] | None = None,
+        cost: Cost | None = None,
     ) -> None:
         self.dir, self.agents = run_dir, tuple(agents)
         # a checkpoint of relnet before 2026-12-23 (fourth sitting) has no cost: counted from it
-        self._cost = dict(cost) if cost else {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}
+        self._cost: Cost = cost or {"cpu_s": 0.0, "wall_s": 0.0, "from": episode}
         self._started = (process_time(), perf_counter())
         paths = [run_dir.metrics_path(s) for s in seeds]
         self._metrics = MetricsWriter(paths, agents, resume_at)
@@ -66,7 +69,7 @@ class RunLogger:
             {**state, "metrics_bytes": self._metrics.sync(), "cost": self.cost()}
         )
 
-    def cost(self) -> dict[str, float]:
+    def cost(self) -> Cost:
         """What the run has cost so far, over every sitting that trained it (each up to
         its last checkpoint: what a killed sitting trained after that is not counted, and
         is trained again): its processes' CPU time (``cpu_s``: with one torch

@@ -15,7 +15,7 @@ from typing import Any, Literal
 from relnet_marl.config import ResolvedConfig, TrainConfig
 from relnet_marl.envs import resolve_config
 from relnet_marl.run.directory import RunDir
-from relnet_marl.run.logger import RunLogger
+from relnet_marl.run.logger import Cost, RunLogger
 from relnet_marl.trainer import Trainer
 
 IfExists = Literal["refuse", "resume", "replace"]
@@ -40,9 +40,9 @@ class OpenRun:
     dir: RunDir
     resume_at: list[int] | None = None
     """The metrics files' lengths at the checkpoint resumed from (None: a new run)."""
-    cost: dict[str, float] | None = None
-    """What the run had cost at that checkpoint (``RunLogger.cost``), then, once ``train``
-    returns, at its end."""
+    resume_cost: Cost | None = None
+    """What the run had cost at that checkpoint (``RunLogger.cost``; None: a new run, or
+    a checkpoint of an older relnet, which did not count it)."""
 
     @property
     def resumed(self) -> bool:
@@ -55,6 +55,13 @@ class OpenRun:
 
     def train(self, progress: bool = False) -> dict[str, Any]:
         """Train the rest of the budget into the directory; the summary."""
+        return self._train(progress)[0]
+
+    def train_costed(self, progress: bool = False) -> Cost:
+        """``train``; what the run has cost over every sitting that trained it."""
+        return self._train(progress)[1]
+
+    def _train(self, progress: bool) -> tuple[dict[str, Any], Cost]:
         trainer = self.trainer
         if not self.resumed:
             self.dir.start(trainer.config, trainer.graph)
@@ -65,11 +72,10 @@ class OpenRun:
             trainer.config.run.tensorboard,
             self.resume_at,
             trainer.episode,
-            self.cost,
+            self.resume_cost,
         )
         summary = trainer.train(logger, progress=progress)
-        self.cost = logger.cost()
-        return summary
+        return summary, logger.cost()
 
 
 def new_run(trainer: Trainer, directory: str | Path) -> OpenRun:
