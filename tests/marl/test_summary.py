@@ -88,3 +88,12 @@ def test_every_seed_failed_gives_no_mean_and_no_interval() -> None:
     ]
     assert merge(parts)["final"]["blue"] == {"mean": None, "ci95": None, "per_seed": [None, None]}
     assert merge(parts)["env_steps"] == [9, 8]  # each part's, in the parts' order
+
+
+def test_a_seed_whose_step_count_is_unknown_says_so() -> None:
+    """A run resumed from a checkpoint of before 2026-12-23 does not know its seeds' steps:
+    None, beside the counted ones."""
+    config = _config((3, 11))
+    test_SA = np.array([[1.0, 2.0], [3.0, 4.0]])
+    summary = summarise(config, graph_for("b", AGENTS), 10, test_SA, [None, 12], {})
+    assert summary["env_steps"] == [None, 12]
