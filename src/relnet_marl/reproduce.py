@@ -91,7 +91,7 @@ class Timing:
     def job(self, key: str, trained: Trained) -> None:
         cost = trained.cost
         job = {
-            "episodes": trained.resumed_from + trained.episodes - int(cost["from"]),
+            "episodes": trained.resumed_from + trained.episodes - cost["from"],
             "wall_s": cost["wall_s"],
             "cpu_s": cost["cpu_s"],
         }
