@@ -693,6 +693,13 @@ BUGS: list[tuple] = [
             "::test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count"
         ],
     ),
+    (
+        "lbforaging's loads resolved in the order of the players' addresses again",
+        "relnet_envs/gymma.py",
+        "        _loads_in_player_order(env)\n",
+        "",
+        ["tests/envs/test_gymma.py"],
+    ),
 ]
 
 

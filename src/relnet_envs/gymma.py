@@ -25,10 +25,19 @@ its seed alone: lbforaging 2.0.0's reset places each player while the others sti
 where the last episode left them, so the same seed gave another start after another
 history (and a resumed run, whose envs are new, other numbers). Building costs about two
 steps (0.8 ms for LBF, 1.6 ms for RWARE, measured).
+
+lbforaging 2.0.0 resolves the players' loads in the order it pops them from a ``set`` of
+``Player`` objects, which is the order of their memory addresses: when a loading player
+stands beside two foods and another loading player beside one of them, whether the food
+is loaded depends on where the players were allocated, so the same state and actions gave
+a reward in one process and none in another (and within one process, from one env to the
+next). The wrapper gives each player its index as its hash, so the loads resolve in player
+order, one of the orders lbforaging itself can take, in every process.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -52,6 +61,23 @@ def _horizon(env: gymnasium.Env) -> int | None:
     spec = getattr(env, "spec", None)
     limit = getattr(spec, "max_episode_steps", None)
     return int(limit) if limit else None
+
+
+@functools.cache
+def _hashed_by_index(cls: type) -> type:
+    """``cls`` with its instances hashed by their index among the env's players."""
+    attrs = {"__hash__": lambda self: self.relnet_index, "__module__": cls.__module__}
+    return type(cls.__name__, (cls,), attrs)
+
+
+def _loads_in_player_order(env: gymnasium.Env) -> None:
+    """Make lbforaging's sets of players iterate in player order (module docstring)."""
+    base = env.unwrapped
+    if not type(base).__module__.startswith("lbforaging."):
+        return
+    for i, player in enumerate(base.players):
+        player.__class__ = _hashed_by_index(type(player))
+        player.relnet_index = i
 
 
 def _per_agent(value: Any, n: int, what: str, env_id: str) -> list:
@@ -100,7 +126,9 @@ class GymmaParallelEnv(ParallelEnv):
         self._t = 0
 
     def _make(self) -> gymnasium.Env:
-        return gymnasium.make(self.env_id, disable_env_checker=True, **self._kwargs)
+        env = gymnasium.make(self.env_id, disable_env_checker=True, **self._kwargs)
+        _loads_in_player_order(env)
+        return env
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_spaces[agent]

@@ -184,6 +184,32 @@ def test_a_seeded_reset_does_not_depend_on_the_episodes_before() -> None:
             env.step({a: int(rng.integers(6)) for a in env.agents})
 
 
+@needs_packages
+def test_a_load_does_not_depend_on_where_the_players_were_allocated() -> None:
+    """Player 0 stands between two foods, player 1 beside the southern one; both load.
+
+    lbforaging resolves loads in the order of a set of players (their addresses): player 1
+    first loads the southern food with player 0's help, player 0 first tries the northern
+    one alone and nobody loads. In player order (the wrapper's rule) it is never loaded,
+    whatever else was allocated before the env."""
+    rewards = set()
+    for pad in range(24):
+        padding = [object() for _ in range(pad)]  # moves the players' addresses
+        env = GymmaParallelEnv(LBF)
+        env.reset(seed=0)
+        base = env.env.unwrapped
+        first, second = base.players
+        base.field[:] = 0
+        base.field[2, 3] = base.field[4, 3] = first.level + second.level  # coop: both needed
+        first.position, second.position = (3, 3), (5, 3)
+        base._gen_valid_moves()
+        load = 5  # lbforaging's Action.LOAD
+        _, reward, *_ = env.step(dict.fromkeys(env.possible_agents, load))
+        rewards.add(tuple(reward.values()))
+        del padding
+    assert rewards == {(0.0, 0.0)}
+
+
 class ManyAgents(ToyTeam):
     """Eleven agents: ``agent_10`` sorts before ``agent_2`` as text."""
 
