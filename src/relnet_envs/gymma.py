@@ -24,7 +24,8 @@ How the episode ends, which these packages report loosely:
 its seed alone: lbforaging 2.0.0's reset places each player while the others still stand
 where the last episode left them, so the same seed gave another start after another
 history (and a resumed run, whose envs are new, other numbers). Building costs about two
-steps (0.8 ms for LBF, 1.6 ms for RWARE, measured).
+steps (0.8 ms for LBF, 1.6 ms for RWARE, measured); an env whose class says
+``resets_afresh`` (relnet's lean LBF, ``relnet_envs.foraging``) is reset in place.
 
 lbforaging 2.0.0 resolves the players' loads in the order it pops them from a ``set`` of
 ``Player`` objects, which is the order of their memory addresses: when a loading player
@@ -37,13 +38,16 @@ order, one of the orders lbforaging itself can take, in every process.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import importlib.metadata
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from pettingzoo import ParallelEnv
 
 _HORIZON_ATTRS = ("_max_episode_steps", "max_episode_steps", "max_steps", "max_cycles")
@@ -78,6 +82,25 @@ def _loads_in_player_order(env: gymnasium.Env) -> None:
     for i, player in enumerate(base.players):
         player.__class__ = _hashed_by_index(type(player))
         player.relnet_index = i
+
+
+LEAN_FORAGING_RELEASE = "2.0.0"
+"""The lbforaging release ``relnet_envs.foraging.Foraging`` is tested against, step for step."""
+
+
+def _lean_spec(env_id: str, kwargs: dict[str, Any]) -> str | EnvSpec:
+    """``env_id``'s spec with ``relnet_envs.foraging.Foraging`` in place of lbforaging's
+    ``ForagingEnv`` (the same episodes, a tenth of the Python) under the release it
+    reproduces; else ``env_id``. (lbforaging 2.0.0 cannot build its grid observation at
+    all: its Box is given the wrong shape, so the vector one is the only one there.)"""
+    spec = gymnasium.spec(env_id)
+    if spec.entry_point != "lbforaging.foraging:ForagingEnv":
+        return env_id
+    if importlib.metadata.version("lbforaging") != LEAN_FORAGING_RELEASE:
+        return env_id
+    from relnet_envs.foraging import Foraging  # here: it imports lbforaging
+
+    return dataclasses.replace(spec, entry_point=Foraging)
 
 
 def _per_agent(value: Any, n: int, what: str, env_id: str) -> list:
@@ -126,7 +149,8 @@ class GymmaParallelEnv(ParallelEnv):
         self._t = 0
 
     def _make(self) -> gymnasium.Env:
-        env = gymnasium.make(self.env_id, disable_env_checker=True, **self._kwargs)
+        spec = _lean_spec(self.env_id, self._kwargs)
+        env = gymnasium.make(spec, disable_env_checker=True, **self._kwargs)
         _loads_in_player_order(env)
         return env
 
@@ -139,7 +163,8 @@ class GymmaParallelEnv(ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict | None = None
     ) -> tuple[dict[str, Any], dict[str, dict]]:
-        if seed is not None:  # a fresh env: the episode depends on the seed alone
+        fresh = getattr(self.env.unwrapped, "resets_afresh", False)
+        if seed is not None and not fresh:  # a new env: the episode depends on the seed alone
             self.env.close()
             self.env = self._make()
         obs, info = self.env.reset(seed=seed, options=options)

@@ -11,6 +11,7 @@ import pytest
 from gymnasium import spaces
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
+from relnet_envs import gymma
 from relnet_envs.gymma import GymmaParallelEnv
 from relnet_marl.cli import main
 from relnet_marl.config import EnvConfig
@@ -170,9 +171,12 @@ def test_a_registered_id_is_found_without_its_module() -> None:
 
 
 @needs_packages
-def test_a_seeded_reset_does_not_depend_on_the_episodes_before() -> None:
+@pytest.mark.parametrize("release", [gymma.LEAN_FORAGING_RELEASE, "none"], ids=["lean", "own"])
+def test_a_seeded_reset_does_not_depend_on_the_episodes_before(monkeypatch, release) -> None:
     """lbforaging places players beside where the last episode left the others: the
-    wrapper's seeded reset must give the same start whatever came before."""
+    wrapper's seeded reset must give the same start whatever came before, in relnet's lean
+    LBF (reset in place) and in lbforaging's own (built anew)."""
+    monkeypatch.setattr(gymma, "LEAN_FORAGING_RELEASE", release)
     fresh = {seed: GymmaParallelEnv(LBF).reset(seed=seed)[0] for seed in range(40)}
     env = GymmaParallelEnv(LBF)
     rng = np.random.default_rng(0)
@@ -185,13 +189,16 @@ def test_a_seeded_reset_does_not_depend_on_the_episodes_before() -> None:
 
 
 @needs_packages
-def test_a_load_does_not_depend_on_where_the_players_were_allocated() -> None:
+@pytest.mark.parametrize("release", [gymma.LEAN_FORAGING_RELEASE, "none"], ids=["lean", "own"])
+def test_a_load_does_not_depend_on_where_the_players_were_allocated(monkeypatch, release) -> None:
     """Player 0 stands between two foods, player 1 beside the southern one; both load.
 
     lbforaging resolves loads in the order of a set of players (their addresses): player 1
     first loads the southern food with player 0's help, player 0 first tries the northern
     one alone and nobody loads. In player order (the wrapper's rule) it is never loaded,
-    whatever else was allocated before the env."""
+    whatever else was allocated before the env: in the lean env (``relnet_envs.foraging``)
+    and in lbforaging's own, which the wrapper builds under another lbforaging release."""
+    monkeypatch.setattr(gymma, "LEAN_FORAGING_RELEASE", release)
     rewards = set()
     for pad in range(24):
         padding = [object() for _ in range(pad)]  # moves the players' addresses
