@@ -721,6 +721,13 @@ BUGS: list[tuple] = [
         "",
         ["tests/envs/test_gymma.py"],
     ),
+    (
+        "a split population's workers draw their members' own streams, not the merged ones",
+        "relnet_marl/workers.py",
+        "drawn for seed, drawn in config.run.stream_seeds.items() if",
+        "drawn for seed, drawn in {}.items() if",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
 ]
 
 

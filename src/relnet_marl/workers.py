@@ -432,8 +432,12 @@ def train_split(
     for k, seeds in enumerate(split_seeds(config.run.seeds, workers)):
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds = seeds
+        # what is keyed by member goes to the member's worker
         part.reward.seed_graphs = {
             seed: graph for seed, graph in config.reward.seed_graphs.items() if int(seed) in seeds
+        }
+        part.run.stream_seeds = {
+            seed: drawn for seed, drawn in config.run.stream_seeds.items() if int(seed) in seeds
         }
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job

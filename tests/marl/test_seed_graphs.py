@@ -79,6 +79,22 @@ def test_a_split_population_writes_the_bytes_of_one_process(
         assert (out / name).read_bytes() == (mixed / name).read_bytes(), name
 
 
+def test_a_split_population_keeps_each_members_streams(tmp_path: Path) -> None:
+    """``run.stream_seeds`` (a merged population's members drawing another seed's streams)
+    is handed to the worker of each member's group, as ``reward.seed_graphs`` is."""
+    config = tmp_path / "streams.json"  # stream_seeds is merge's: set in a config file
+    config.write_text(json.dumps({"run": {"stream_seeds": {"11": 3, "0": 7}}}))
+    runs = {}
+    for workers in ("1", "2"):
+        out = tmp_path / f"w{workers}"
+        args = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.11=c"]
+        args += ["--config", str(config), "--workers", workers, "--out", str(out)]
+        assert main(["train", *BASE, *args]) == 0
+        runs[workers] = out
+    for name in ["summary.json", "metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]:
+        assert (runs["2"] / name).read_bytes() == (runs["1"] / name).read_bytes(), name
+
+
 def test_a_graph_for_a_seed_not_in_the_population_is_refused(tmp_path: Path, capsys) -> None:
     args = ["--seeds", "0,1", "--set", "reward.seed_graphs.2=c", "--out", str(tmp_path / "r")]
     assert main(["train", *BASE, *args]) == 2
