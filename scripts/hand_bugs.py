@@ -728,6 +728,13 @@ BUGS: list[tuple] = [
         "drawn for seed, drawn in {}.items() if",
         ["tests/marl/test_seed_graphs.py"],
     ),
+    (
+        "a trained sweep without a solver reads every point's returns from the first seeds",
+        "relnet_marl/sweep.py",
+        '    rows = [summary["seeds"].index(seed) for seed in seeds]\n',
+        "    rows = list(range(len(seeds)))\n",
+        ["tests/cli/test_sweep.py"],
+    ),
 ]
 
 

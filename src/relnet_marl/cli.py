@@ -188,6 +188,11 @@ EXAMPLES = {
             "relnet sweep --experiment switch2-b --weight red=0.5:2:7 --train --seeds 10"
             " --backend ray --out runs/sweep_trained",
         ),
+        (
+            "an env without a solver (LBF): trained alone, each point's final returns",
+            "relnet sweep --env lbforaging:Foraging-5x5-2p-1f-v3 --weight agent_0=0:2:5"
+            " --train --seeds 5 --out runs/sweep_lbf",
+        ),
     ],
     "design": [
         (
@@ -343,9 +348,11 @@ def _add_graphs(sub: argparse._SubParsersAction) -> None:
     )
 
 
-def _add_core_env(parser: argparse.ArgumentParser) -> None:
+def _add_core_env(
+    parser: argparse.ArgumentParser, env_help: str = "an env with a vectorised core"
+) -> None:
     """The flags that name a world with a vectorised core (what the solver reads)."""
-    parser.add_argument("--env", default="switch", help="an env with a vectorised core")
+    parser.add_argument("--env", default="switch", help=env_help)
     parser.add_argument("--n-agents", type=int, help="Switch: number of agents (2-4)")
     parser.add_argument("--scenario", help="ResourceGrid scenario, e.g. rc")
     parser.add_argument(
@@ -367,7 +374,7 @@ def _add_solve(sub: argparse._SubParsersAction) -> None:
 def _add_sweep(sub: argparse._SubParsersAction) -> None:
     """``relnet sweep``."""
     sweep = _command(sub, "sweep", "the solver's optimal outcome over a grid of reward weights")
-    _add_core_env(sweep)
+    _add_core_env(sweep, "an env; one without a vectorised core (LBF, MPE, yours) with --train")
     sweep.add_argument(
         "--weight",
         action="append",
@@ -739,17 +746,28 @@ def _cmd_solve(args: argparse.Namespace) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> None:
     from relnet_envs.solver import enumerate_states
     from relnet_marl import sweep
-    from relnet_marl.envs import make_core
+    from relnet_marl.envs import lookup, make_core, make_env
 
     config, gamma = _checked_world(args, "--train")
-    core = make_core(config.env)
+    solved = lookup(config.env.name).core is not None
+    if not solved and not args.train:
+        raise UsageError(
+            f"env {config.env.name!r} has no vectorised core, so no solver map: sweep it by"
+            " training (--train --seeds N --out DIR)"
+        )
+    if not solved and args.train_every != 1:
+        raise UsageError("--train-every thins a solver map's trained points; this env has no map")
+    agents = make_core(config.env).agents if solved else make_env(config.env).possible_agents
     base = {}
     if args.graph:
-        graph = resolve_graph(args.graph).for_agents(core.agents)
-        base = dict(zip(core.agents, graph.weights().tolist(), strict=True))
-    axes, points = sweep.weight_grid(core.agents, base, args.weight)
+        graph = resolve_graph(args.graph).for_agents(agents)
+        base = dict(zip(agents, graph.weights().tolist(), strict=True))
+    axes, points = sweep.weight_grid(agents, base, args.weight)
     trained = sweep.trained_points(axes, args.train_every)
-    result = sweep.sweep(enumerate_states(core), points, gamma)
+    if solved:
+        result = sweep.sweep(enumerate_states(make_core(config.env)), points, gamma)
+    else:
+        result = sweep.unsolved(agents, points, gamma)
     if args.train:
         out = Path(args.out)
         sweep.train_points(result, config, out, lambda c, d: _train_resumable(args, c, d), trained)

@@ -17,6 +17,10 @@ which each point's seeds carry a graph of its weights (``reward.seed_graphs``), 
 where it stopped, split over workers or a Ray cluster; each point records how many of its
 seeds end at the solver's optimum there: the map of where a weighting holds, with the
 evidence of training.
+
+An env without a core (LBF, MPE, your own) has no solver map: ``--train`` is then the
+whole sweep, and each point records its seeds' final greedy returns (mean, 95% CI, per
+seed) instead of a share at an optimum.
 """
 
 from __future__ import annotations
@@ -39,7 +43,7 @@ from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import graph_with_weights
 from relnet_marl.merge import member_seeds
 from relnet_marl.run.directory import json_bytes, write_atomic
-from relnet_marl.stats import is_one_of
+from relnet_marl.stats import is_one_of, mean_ci95
 
 MAX_AXES = 2
 MAX_POINTS = 100_000
@@ -148,6 +152,30 @@ def sweep(model: JointModel, points: Sequence[Mapping[str, float]], gamma: float
     }
 
 
+def unsolved(agents: Sequence[str], points: Sequence[Mapping[str, float]], gamma: float) -> dict:
+    """A sweep of an env without a core: the grid alone, for training to fill in."""
+    return {
+        "agents": list(agents),
+        "gamma": gamma,
+        "solved": False,
+        "points": [{"weights": dict(point)} for point in points],
+        "regions": [],
+    }
+
+
+def final_returns(
+    summary: Mapping[str, Any], agents: Sequence[str], seeds: Sequence[int]
+) -> dict[str, Any]:
+    """These seeds' final greedy returns per agent: mean, 95% CI and the seeds' own."""
+    rows = [summary["seeds"].index(seed) for seed in seeds]
+    returns = {}
+    for agent in agents:
+        values = [summary["final"][agent]["per_seed"][i] for i in rows]
+        mean, ci95 = mean_ci95(values)
+        returns[agent] = {"mean": round(mean, 6), "ci95": round(ci95, 6), "per_seed": values}
+    return {"seeds": len(rows), "returns": returns}
+
+
 def at_optimum(
     summary: Mapping[str, Any],
     outcomes: Sequence[Mapping[str, float]],
@@ -186,8 +214,9 @@ def train_points(
     (``reward.seed_graphs``), so the points train in one batched computation, split over
     workers or a Ray cluster like any population, each member's numbers those of its seed
     and graph alone. A finished population is kept, a partial one resumed by ``train``.
-    Each trained point records how many of its seeds end at the solver's optimum there;
-    ``out_dir/graphs/pointK.json`` is point K's graph, for ``--graph``."""
+    Each trained point records how many of its seeds end at the solver's optimum there
+    (without a solver: their final returns); ``out_dir/graphs/pointK.json`` is point K's
+    graph, for ``--graph``."""
     agents = result["agents"]
     ks = list(range(len(result["points"])) if points is None else points)
     rows = [result["points"][k] for k in ks]
@@ -205,7 +234,11 @@ def train_points(
         config.reward.seed_graphs |= {str(seed): graph.to_dict() for seed in seeds}
     summary = train(config, out_dir / "population")
     for row, seeds in zip(rows, members, strict=True):
-        row["trained"] = at_optimum(summary, row["outcomes"], agents, seeds) | {"seed_ids": seeds}
+        if "outcomes" in row:
+            row["trained"] = at_optimum(summary, row["outcomes"], agents, seeds)
+        else:
+            row["trained"] = final_returns(summary, agents, seeds)
+        row["trained"]["seed_ids"] = seeds
 
 
 def _trained(result: Mapping[str, Any]) -> list[Mapping[str, Any]]:
@@ -218,7 +251,28 @@ def _label(region: Mapping[str, Any]) -> str:
     return " | ".join(texts) if len(texts) < 3 else f"{texts[0]} | ... ({len(texts)} optima)"
 
 
+def _solved(result: Mapping[str, Any]) -> bool:
+    return result.get("solved", True)
+
+
+def _unsolved_csv_bytes(result: Mapping[str, Any]) -> bytes:
+    agents = result["agents"]
+    out = io.StringIO()
+    w = csv.writer(out, lineterminator="\n")
+    header = [f"c_{a}" for a in agents] + ["trained_seeds"]
+    w.writerow(header + [f"{k}_{a}" for a in agents for k in ("return", "ci95")])
+    for row in result["points"]:
+        t = row["trained"]
+        cells = [f"{row['weights'][a]:g}" for a in agents] + [t["seeds"]]
+        for a in agents:
+            cells += [f"{t['returns'][a]['mean']:.6g}", f"{t['returns'][a]['ci95']:.6g}"]
+        w.writerow(cells)
+    return out.getvalue().encode()
+
+
 def _csv_bytes(result: Mapping[str, Any]) -> bytes:
+    if not _solved(result):
+        return _unsolved_csv_bytes(result)
     agents = result["agents"]
     out = io.StringIO()
     w = csv.writer(out, lineterminator="\n")
@@ -238,8 +292,51 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
     return out.getvalue().encode()
 
 
+def _unsolved_figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
+    """Trained returns over the swept weights: per agent along one axis (95% CI bars), the
+    team's (the agents' returns summed) as a map over two."""
+    plt = pyplot()
+    agents, rows = result["agents"], result["points"]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2 if len(axes) == 1 else 6.5))
+    if len(axes) == 1:
+        x = [row["weights"][axes[0].agent] for row in rows]
+        for agent in agents:
+            means = [row["trained"]["returns"][agent]["mean"] for row in rows]
+            cis = [row["trained"]["returns"][agent]["ci95"] for row in rows]
+            ax.errorbar(x, means, yerr=cis, marker=".", capsize=3, label=agent)
+        ax.set_ylabel("final greedy return (mean, 95% CI)")
+        ax.legend(fontsize=8)
+    else:
+        team = [sum(row["trained"]["returns"][a]["mean"] for a in agents) for row in rows]
+        grid = np.array(team).reshape(len(axes[0].values), len(axes[1].values))
+        a0, a1 = axes[0].values, axes[1].values
+        d0, d1 = (a0[1] - a0[0]) / 2, (a1[1] - a1[0]) / 2
+        extent = (a1[0] - d1, a1[-1] + d1, a0[0] - d0, a0[-1] + d0)
+        image = ax.imshow(grid, origin="lower", aspect="auto", extent=extent, cmap="viridis")
+        fig.colorbar(image, ax=ax, label="team's final greedy return (agents summed)")
+        for row, value in zip(rows, team, strict=True):
+            ax.text(
+                row["weights"][axes[1].agent],
+                row["weights"][axes[0].agent],
+                f"{value:.3g}",
+                ha="center",
+                va="center",
+                fontsize=8,
+                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+            )
+        ax.set_ylabel(f"c_{axes[0].agent}")
+    ax.set_xlabel(f"c_{axes[-1].agent}")
+    seeds = rows[0]["trained"]["seeds"]
+    ax.set_title(f"trained, {seeds} seeds per point (no exact solver for this env)", fontsize=9)
+    save_figure(fig, path)
+
+
 def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
-    """The regions over the swept weights: bands along one axis, a map over two."""
+    """The regions over the swept weights: bands along one axis, a map over two (without
+    a solver: the trained returns)."""
+    if not _solved(result):
+        _unsolved_figure(result, axes, path)
+        return
     plt = pyplot()
     regions = result["regions"]
     ids = np.array([row["region"] for row in result["points"]])
@@ -315,7 +412,19 @@ def write(out_dir: Path, result: Mapping[str, Any], axes: Sequence[Axis]) -> Non
 
 
 def summary_lines(result: Mapping[str, Any]) -> list[str]:
-    """What the command prints: one line per region, with how many points it holds."""
+    """What the command prints: one line per region, with how many points it holds
+    (without a solver: each point's trained returns)."""
+    if not _solved(result):
+        agents, rows = result["agents"], result["points"]
+        lines = [f"{len(rows)} points trained (no exact solver for this env): final returns"]
+        for row in rows:
+            weights = " ".join(f"{a}={c:g}" for a, c in row["weights"].items())
+            returns = row["trained"]["returns"]
+            text = ", ".join(
+                f"{a} {returns[a]['mean']:.3g} ±{returns[a]['ci95']:.2g}" for a in agents
+            )
+            lines.append(f"  {weights}: {text}")
+        return lines
     counts = np.bincount([row["region"] for row in result["points"]])
     lines = [
         f"{len(result['points'])} points, {len(result['regions'])} region(s),"

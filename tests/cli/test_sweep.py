@@ -173,3 +173,55 @@ def test_train_every_below_one_is_refused_in_one_line(capsys) -> None:
     assert (
         capsys.readouterr().err.strip() == "relnet: error: --train-every must be at least 1, got 0"
     )
+
+
+ODD = "tests.odd_env:parallel_env"  # three agents a, b, c; no vectorised core
+
+
+def test_an_env_without_a_core_is_swept_by_training_alone(tmp_path, capsys) -> None:
+    """No solver map: each point's seeds carry its graph, and it records their final
+    returns (mean, CI, per seed) read from its own seeds of the one population."""
+    assert main(["sweep", "--env", ODD, "--weight", "a=0:1:2"]) == 2
+    assert "has no vectorised core, so no solver map" in capsys.readouterr().err
+    out = tmp_path / "s"
+    argv = ["sweep", "--env", ODD, "--weight", "a=0:2:2", "--weight", "b=0.5:1:2", "--train"]
+    argv += [
+        "--seeds",
+        "2",
+        "--episodes",
+        "20",
+        "--set",
+        "run.workers=1",
+        "--set",
+        "network.hidden=16",
+    ]
+    argv += ["--out", str(out)]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    result = json.loads((out / "sweep.json").read_text())
+    config = json.loads((out / "population" / "config.json").read_text())
+    summary = json.loads((out / "population" / "summary.json").read_text())
+    assert not result["solved"]
+    assert result["regions"] == []
+    assert [p["weights"] for p in result["points"]] == [
+        {"a": a, "b": b, "c": 1.0} for a in (0.0, 2.0) for b in (0.5, 1.0)
+    ]
+    assert summary["seeds"] == list(range(8))
+    for k, row in enumerate(result["points"]):
+        seeds = [2 * k, 2 * k + 1]
+        assert row["trained"]["seed_ids"] == seeds
+        for seed in seeds:
+            assert summary["seed_weights"][str(seed)] == pytest.approx(row["weights"])
+        for agent in ("a", "b", "c"):
+            own = summary["final"][agent]["per_seed"][2 * k : 2 * k + 2]
+            assert row["trained"]["returns"][agent]["per_seed"] == own
+            assert row["trained"]["returns"][agent]["mean"] == pytest.approx(sum(own) / 2)
+    assert len(config["reward"]["seed_graphs"]) == 8
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [float(r["return_b"]) for r in rows] == pytest.approx(
+        [p["trained"]["returns"]["b"]["mean"] for p in result["points"]], abs=1e-5
+    )
+    assert "4 points trained (no exact solver for this env)" in printed
+    assert (out / "sweep.png").stat().st_size > 0
+    assert main([*argv, "--train-every", "2"]) == 2
+    assert "--train-every thins a solver map's trained points" in capsys.readouterr().err
