@@ -16,6 +16,7 @@ from relnet_marl.report import build_report
 from relnet_marl.reproduce import reproduce
 from tests.cli.test_reproduce import TINY, assert_same_runs, per_seed, reproduce_locally
 from tests.marl.test_numerics import needs_portable
+from tests.marl.test_seed_graphs import BASE, MEMBERS, _members
 from tests.marl.test_workers import ARGS, files, train_in_one_process
 
 
@@ -60,6 +61,25 @@ def test_ray_workers_write_the_bytes_of_one_process(ray_session, one_process: Pa
     assert main(args) == 0
     assert files(out1) == files(one_process)
     assert [p.name for p in (out1 / "workers").iterdir()] == ["0"]
+
+
+@pytest.mark.slow  # the split itself is train_split's, tested locally in the fast tier
+def test_a_population_of_members_split_over_ray_tasks_writes_one_process_bytes(
+    ray_session, tmp_path: Path
+) -> None:
+    """Per-member graphs and streams (a merged population, a trained sweep) reach each
+    Ray task with its members."""
+    runs = {}
+    for name, split in [
+        ("one", ["--workers", "1"]),
+        ("ray", ["--workers", "2", "--backend", "ray"]),
+    ]:
+        runs[name] = tmp_path / name
+        args = [*BASE, *_members(tmp_path), *PORTABLE, *split, "--out", str(runs[name])]
+        assert main(["train", *args]) == 0
+    assert len(list((runs["ray"] / "workers").iterdir())) == 2
+    for name in ["summary.json", *MEMBERS]:
+        assert (runs["ray"] / name).read_bytes() == (runs["one"] / name).read_bytes(), name
 
 
 def _niceness() -> int:

@@ -13,6 +13,7 @@ from relnet_marl.cli import main
 from relnet_marl.config import ConfigError, TrainConfig
 from relnet_marl.envs import resolve_config
 from relnet_marl.graphs import graph_with_weights
+from tests.conftest import interrupted_then_resumed
 
 BASE = ["--env", "switch", "--episodes", "80", "--no-progress", "--workers", "1"]
 BASE += ["--set", "network.hidden=32,32", "--set", "run.test_every=20"]
@@ -79,20 +80,47 @@ def test_a_split_population_writes_the_bytes_of_one_process(
         assert (out / name).read_bytes() == (mixed / name).read_bytes(), name
 
 
-def test_a_split_population_keeps_each_members_streams(tmp_path: Path) -> None:
+MEMBERS = ["metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]
+
+
+def _members(tmp_path: Path) -> list[str]:
+    """A merged population's settings: per-member graphs, and streams drawn from other
+    seeds (``run.stream_seeds``, merge's: set in a config file), checkpoints every 20."""
+    config = tmp_path / "streams.json"
+    config.write_text(json.dumps({"run": {"stream_seeds": {"11": 3, "0": 7}}}))
+    args = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.11=c"]
+    return [*args, "--config", str(config), "--set", "run.checkpoint_every=20"]
+
+
+@pytest.fixture(scope="module")
+def members_one_process(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("members") / "run"
+    argv = ["train", *BASE, *_members(out.parent), "--out", str(out)]
+    assert main(argv) == 0
+    return out
+
+
+def test_a_split_population_keeps_each_members_streams(
+    members_one_process: Path, tmp_path: Path
+) -> None:
     """``run.stream_seeds`` (a merged population's members drawing another seed's streams)
     is handed to the worker of each member's group, as ``reward.seed_graphs`` is."""
-    config = tmp_path / "streams.json"  # stream_seeds is merge's: set in a config file
-    config.write_text(json.dumps({"run": {"stream_seeds": {"11": 3, "0": 7}}}))
-    runs = {}
-    for workers in ("1", "2"):
-        out = tmp_path / f"w{workers}"
-        args = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.11=c"]
-        args += ["--config", str(config), "--workers", workers, "--out", str(out)]
-        assert main(["train", *BASE, *args]) == 0
-        runs[workers] = out
-    for name in ["summary.json", "metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]:
-        assert (runs["2"] / name).read_bytes() == (runs["1"] / name).read_bytes(), name
+    out = tmp_path / "w2"
+    assert main(["train", *BASE, *_members(tmp_path), "--workers", "2", "--out", str(out)]) == 0
+    for name in ["summary.json", *MEMBERS]:
+        assert (out / name).read_bytes() == (members_one_process / name).read_bytes(), name
+
+
+def test_an_interrupted_population_of_members_resumes_to_its_bytes(
+    members_one_process: Path, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """Killed after episode 50 (its last checkpoint at 40), resumed: each member's graph
+    and streams come back from the checkpoint, to the uninterrupted run's bytes."""
+    out = tmp_path / "killed"
+    argv = ["train", *BASE, *_members(tmp_path), "--out", str(out)]
+    assert "from episode 40" in interrupted_then_resumed(argv, 50, monkeypatch, capsys)
+    for name in ["summary.json", *MEMBERS]:
+        assert (out / name).read_bytes() == (members_one_process / name).read_bytes(), name
 
 
 def test_a_graph_for_a_seed_not_in_the_population_is_refused(tmp_path: Path, capsys) -> None:
