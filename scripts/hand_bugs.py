@@ -735,6 +735,13 @@ BUGS: list[tuple] = [
         "    rows = list(range(len(seeds)))\n",
         ["tests/cli/test_sweep.py"],
     ),
+    (
+        "a split population's workers train their members on the base graph",
+        "relnet_marl/workers.py",
+        "graph for seed, graph in config.reward.seed_graphs.items() if",
+        "graph for seed, graph in {}.items() if",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
 ]
 
 

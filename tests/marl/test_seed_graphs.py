@@ -68,27 +68,20 @@ def test_the_summary_and_config_record_every_members_graph(mixed: Path, weights_
     assert config["reward"]["seed_graphs"]["3"]["name"] == "c"
 
 
-def test_a_split_population_writes_the_bytes_of_one_process(
-    mixed: Path, weights_file: Path, tmp_path: Path
-) -> None:
-    out = tmp_path / "split"
-    seeds = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.3=c"]
-    seeds += ["--set", f"reward.seed_graphs.11={weights_file}"]
-    # two groups, [0, 3] and [11]: each hands its workers its own seeds' graphs
-    assert main(["train", *BASE, *seeds, "--workers", "2", "--out", str(out)]) == 0
-    for name in ["summary.json", "metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]:
-        assert (out / name).read_bytes() == (mixed / name).read_bytes(), name
-
-
 MEMBERS = ["metrics_seed0.csv", "metrics_seed3.csv", "metrics_seed11.csv"]
 
 
 def _members(tmp_path: Path) -> list[str]:
-    """A merged population's settings: per-member graphs, and streams drawn from other
-    seeds (``run.stream_seeds``, merge's: set in a config file), checkpoints every 20."""
+    """A merged population's settings: per-member graphs (a name, a file's weights), and
+    streams drawn from other seeds (``run.stream_seeds``, merge's: set in a config file),
+    checkpoints every 20."""
     config = tmp_path / "streams.json"
     config.write_text(json.dumps({"run": {"stream_seeds": {"11": 3, "0": 7}}}))
+    weights = tmp_path / "half_blue.json"
+    graph = graph_with_weights(("red", "blue"), (1.0, 0.5), "half blue")
+    weights.write_text(json.dumps(graph.to_dict()))
     args = ["--seeds", "0,3,11", "--graph", "b", "--set", "reward.seed_graphs.11=c"]
+    args += ["--set", f"reward.seed_graphs.3={weights}"]
     return [*args, "--config", str(config), "--set", "run.checkpoint_every=20"]
 
 
@@ -100,11 +93,11 @@ def members_one_process(tmp_path_factory) -> Path:
     return out
 
 
-def test_a_split_population_keeps_each_members_streams(
+def test_a_split_population_writes_the_bytes_of_one_process(
     members_one_process: Path, tmp_path: Path
 ) -> None:
-    """``run.stream_seeds`` (a merged population's members drawing another seed's streams)
-    is handed to the worker of each member's group, as ``reward.seed_graphs`` is."""
+    """Two groups, [0, 3] and [11]: each worker gets its own members' graphs and
+    ``run.stream_seeds`` (a merged population's members drawing another seed's streams)."""
     out = tmp_path / "w2"
     assert main(["train", *BASE, *_members(tmp_path), "--workers", "2", "--out", str(out)]) == 0
     for name in ["summary.json", *MEMBERS]:
