@@ -292,6 +292,26 @@ def _csv_bytes(result: Mapping[str, Any]) -> bytes:
     return out.getvalue().encode()
 
 
+def _extent(axes: Sequence[Axis]) -> tuple[float, float, float, float]:
+    """A 2-D map's extent, its cells centred on the grid's values."""
+    a0, a1 = axes[0].values, axes[1].values
+    d0, d1 = (a0[1] - a0[0]) / 2, (a1[1] - a1[0]) / 2
+    return (a1[0] - d1, a1[-1] + d1, a0[0] - d0, a0[-1] + d0)
+
+
+def _point_text(ax: Any, row: Mapping[str, Any], axes: Sequence[Axis], text: str) -> None:
+    """``text`` boxed at a point of a 2-D map."""
+    ax.text(
+        row["weights"][axes[1].agent],
+        row["weights"][axes[0].agent],
+        text,
+        ha="center",
+        va="center",
+        fontsize=9,
+        bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
+    )
+
+
 def _unsolved_figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
     """Trained returns over the swept weights: per agent along one axis (95% CI bars), the
     team's (the agents' returns summed) as a map over two."""
@@ -309,21 +329,10 @@ def _unsolved_figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path
     else:
         team = [sum(row["trained"]["returns"][a]["mean"] for a in agents) for row in rows]
         grid = np.array(team).reshape(len(axes[0].values), len(axes[1].values))
-        a0, a1 = axes[0].values, axes[1].values
-        d0, d1 = (a0[1] - a0[0]) / 2, (a1[1] - a1[0]) / 2
-        extent = (a1[0] - d1, a1[-1] + d1, a0[0] - d0, a0[-1] + d0)
-        image = ax.imshow(grid, origin="lower", aspect="auto", extent=extent, cmap="viridis")
+        image = ax.imshow(grid, origin="lower", aspect="auto", extent=_extent(axes))
         fig.colorbar(image, ax=ax, label="team's final greedy return (agents summed)")
         for row, value in zip(rows, team, strict=True):
-            ax.text(
-                row["weights"][axes[1].agent],
-                row["weights"][axes[0].agent],
-                f"{value:.3g}",
-                ha="center",
-                va="center",
-                fontsize=8,
-                bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
-            )
+            _point_text(ax, row, axes, f"{value:.3g}")
         ax.set_ylabel(f"c_{axes[0].agent}")
     ax.set_xlabel(f"c_{axes[-1].agent}")
     seeds = rows[0]["trained"]["seeds"]
@@ -361,9 +370,6 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             twin.legend(loc="lower left", fontsize=8)
     else:
         grid = ids.reshape(len(axes[0].values), len(axes[1].values))
-        a0, a1 = axes[0].values, axes[1].values
-        d0, d1 = (a0[1] - a0[0]) / 2, (a1[1] - a1[0]) / 2  # cells centred on their values
-        extent = (a1[0] - d1, a1[-1] + d1, a0[0] - d0, a0[-1] + d0)
         ax.imshow(
             grid,
             origin="lower",
@@ -371,7 +377,7 @@ def figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
             cmap=cmap,
             vmin=0,
             vmax=cmap.N - 1,
-            extent=extent,
+            extent=_extent(axes),
             interpolation="nearest",
         )
         ax.set_ylabel(f"c_{axes[0].agent}")
@@ -390,15 +396,7 @@ def _label_trained(ax: Any, result: Mapping[str, Any], axes: Sequence[Axis]) -> 
     """On a 2-D map, each trained point's seeds at the solver's optimum, e.g. ``9/10``."""
     for row in _trained(result):
         t = row["trained"]
-        ax.text(
-            row["weights"][axes[1].agent],
-            row["weights"][axes[0].agent],
-            f"{t['at_optimum']}/{t['seeds']}",
-            ha="center",
-            va="center",
-            fontsize=9,
-            bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "none", "alpha": 0.85},
-        )
+        _point_text(ax, row, axes, f"{t['at_optimum']}/{t['seeds']}")
     if _trained(result):
         ax.set_title("trained: seeds at the solver's optimum there", fontsize=9)
 
