@@ -103,13 +103,17 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _margins(weighting: dict) -> str:
+    return f"{_fmt(weighting['radius'])}, {_fmt(weighting['value_margin'])}"
+
+
 def verified_markdown(design_dir: Path, paper_results: Path) -> str:
     """The trained designs beside the paper's graphs: seeds at the wanted outcome."""
     margins = {r["id"]: r for r in json.loads((design_dir / "designs.json").read_text())}
     paper = {e["id"]: e for e in json.loads(paper_results.read_text())["experiments"]}
     lines = [
-        "| experiment | wanted outcome | episodes | paper's graph: seeds at it (radius) |"
-        " designed graph: seeds at it (radius) |",
+        "| experiment | wanted outcome | episodes | paper's graph: seeds at it (radius, value"
+        " margin) | designed graph: seeds at it (radius, value margin) |",
         "|---|---|---|---|---|",
     ]
     for exp_id in EXPERIMENTS:
@@ -123,8 +127,8 @@ def verified_markdown(design_dir: Path, paper_results: Path) -> str:
         v = ours["verified"]
         lines.append(
             f"| {exp_id} | {ours['want']} | {summary['episodes']} "
-            f"| {share} of {len(theirs['seeds'])} ({_fmt(m['paper']['radius'])}) "
-            f"| {v['holds']} of {v['seeds']} ({_fmt(m['designed']['radius'])}) |"
+            f"| {share} of {len(theirs['seeds'])} ({_margins(m['paper'])}) "
+            f"| {v['holds']} of {v['seeds']} ({_margins(m['designed'])}) |"
         )
     return "\n".join(lines) + "\n"
 
