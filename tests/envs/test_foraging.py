@@ -10,12 +10,23 @@ penalties and finished episodes all happen. The reference is built anew for each
 
 from __future__ import annotations
 
+import importlib.metadata
 from importlib.util import find_spec
 
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.skipif(find_spec("lbforaging") is None, reason="lbforaging: test extra")
+from relnet_envs.gymma import LEAN_FORAGING_RELEASE
+
+
+def _release() -> str | None:
+    return importlib.metadata.version("lbforaging") if find_spec("lbforaging") else None
+
+
+pytestmark = pytest.mark.skipif(
+    _release() != LEAN_FORAGING_RELEASE,
+    reason=f"the lean LBF reproduces lbforaging {LEAN_FORAGING_RELEASE}, the one it is built for",
+)
 
 TASKS = [  # (id, extra kwargs): sight within the field, three and four players, coop, penalty
     ("Foraging-5x5-2p-1f-v3", {}),
