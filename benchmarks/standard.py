@@ -139,8 +139,12 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
         center = ", centred" if said.get("learner.reward_center") == "true" else ""
         limit = ", limit terminal" if said.get("learner.truncation_terminal") == "true" else ""
         width = f", MLP {said['network.hidden']}" if "network.hidden" in said else ""
+        clipped = "learner.grad_clip" in said and not regime  # EPyMARL's updates clip at 10
+        clip = f", gradients clipped at {said['learner.grad_clip']}" if clipped else ""
+        unscaled = ", rewards unscaled" if said.get("learner.reward_scale") == "false" else ""
         own = ", own rewards" if "reward.aggregator=relational" in _unlike_now(run) else ""
-        seeds = f"{len(run['seeds'])} seeds{floor}{kind}{regime}{center}{limit}{width}{own}"
+        seeds = f"{len(run['seeds'])} seeds{floor}{kind}{regime}{center}{limit}{width}{clip}"
+        seeds += f"{unscaled}{own}"
         label = f"{run['algo'].upper()}, {run['episodes']} episodes ({seeds})"
         (line,) = ax.plot(c["episode"], mean, label=label)
         if "per_seed" in c:  # each seed thin: with few seeds a 95% band says little
