@@ -724,8 +724,8 @@ BUGS: list[tuple] = [
     (
         "a split population's workers draw their members' own streams, not the merged ones",
         "relnet_marl/workers.py",
-        "drawn for seed, drawn in config.run.stream_seeds.items() if",
-        "drawn for seed, drawn in {}.items() if",
+        "part.run.stream_seeds = _members_of(config.run.stream_seeds, seeds)",
+        "part.run.stream_seeds = _members_of({}, seeds)",
         ["tests/marl/test_seed_graphs.py"],
     ),
     (
@@ -738,8 +738,8 @@ BUGS: list[tuple] = [
     (
         "a split population's workers train their members on the base graph",
         "relnet_marl/workers.py",
-        "graph for seed, graph in config.reward.seed_graphs.items() if",
-        "graph for seed, graph in {}.items() if",
+        "part.reward.seed_graphs = _members_of(config.reward.seed_graphs, seeds)",
+        "part.reward.seed_graphs = _members_of({}, seeds)",
         ["tests/marl/test_seed_graphs.py"],
     ),
 ]

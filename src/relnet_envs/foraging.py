@@ -42,12 +42,10 @@ class Foraging(ForagingEnv):
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self._valid: list[list[bool]] = []
-        nf, per = self.max_num_food, 3 if self._observe_agent_levels else 2
-        blank = [-1.0, -1.0, 0.0] * nf + ([-1.0, -1.0, 0.0] if per == 3 else [-1.0, -1.0]) * len(
-            self.players
-        )
-        assert len(blank) == self.observation_space[0].shape[0]
-        self._blank = blank
+        self._per = 3 if self._observe_agent_levels else 2  # a player's row, level or not
+        unseen = [-1.0, -1.0, 0.0]  # a food's or a player's row when it is out of sight
+        self._blank = unseen * self.max_num_food + unseen[: self._per] * len(self.players)
+        assert len(self._blank) == self.observation_space[0].shape[0]
 
     resets_afresh = True
     """A seeded reset starts the episode a newly built env would (``relnet_envs.gymma``
@@ -122,8 +120,7 @@ class Foraging(ForagingEnv):
         return self._make_gym_obs(), [p.reward for p in players], self._game_over, False, {}
 
     def _make_gym_obs(self) -> tuple[np.ndarray, ...]:
-        sight, nf = self.sight, self.max_num_food
-        per = 3 if self._observe_agent_levels else 2
+        sight, nf, per = self.sight, self.max_num_food, self._per
         rows, cols = self.field.shape
         grid = self.field.tolist()
         foods = [(y, x, v) for y, row in enumerate(grid) for x, v in enumerate(row) if v]

@@ -88,7 +88,7 @@ LEAN_FORAGING_RELEASE = "2.0.0"
 """The lbforaging release ``relnet_envs.foraging.Foraging`` is tested against, step for step."""
 
 
-def _lean_spec(env_id: str, kwargs: dict[str, Any]) -> str | EnvSpec:
+def _lean_spec(env_id: str) -> str | EnvSpec:
     """``env_id``'s spec with ``relnet_envs.foraging.Foraging`` in place of lbforaging's
     ``ForagingEnv`` (the same episodes, a tenth of the Python) under the release it
     reproduces; else ``env_id``. (lbforaging 2.0.0 cannot build its grid observation at
@@ -149,8 +149,7 @@ class GymmaParallelEnv(ParallelEnv):
         self._t = 0
 
     def _make(self) -> gymnasium.Env:
-        spec = _lean_spec(self.env_id, self._kwargs)
-        env = gymnasium.make(spec, disable_env_checker=True, **self._kwargs)
+        env = gymnasium.make(_lean_spec(self.env_id), disable_env_checker=True, **self._kwargs)
         _loads_in_player_order(env)
         return env
 

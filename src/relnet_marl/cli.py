@@ -749,23 +749,23 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
     from relnet_marl.envs import lookup, make_core, make_env
 
     config, gamma = _checked_world(args, "--train")
-    solved = lookup(config.env.name).core is not None
-    if not solved and not args.train:
+    core = make_core(config.env) if lookup(config.env.name).core is not None else None
+    if core is None and not args.train:
         raise UsageError(
             f"env {config.env.name!r} has no vectorised core, so no solver map: sweep it by"
             " training (--train --seeds N --out DIR)"
         )
-    if not solved and args.train_every != 1:
+    if core is None and args.train_every != 1:
         raise UsageError("--train-every thins a solver map's trained points; this env has no map")
-    agents = make_core(config.env).agents if solved else make_env(config.env).possible_agents
+    agents = core.agents if core is not None else make_env(config.env).possible_agents
     base = {}
     if args.graph:
         graph = resolve_graph(args.graph).for_agents(agents)
         base = dict(zip(agents, graph.weights().tolist(), strict=True))
     axes, points = sweep.weight_grid(agents, base, args.weight)
     trained = sweep.trained_points(axes, args.train_every)
-    if solved:
-        result = sweep.sweep(enumerate_states(make_core(config.env)), points, gamma)
+    if core is not None:
+        result = sweep.sweep(enumerate_states(core), points, gamma)
     else:
         result = sweep.unsolved(agents, points, gamma)
     if args.train:

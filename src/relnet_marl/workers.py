@@ -406,6 +406,11 @@ def train_part(config: dict[str, Any], part_dir: str, progress: bool = False) ->
     return train_timed(run, progress)
 
 
+def _members_of(by_member: dict[str, Any], seeds: Sequence[int]) -> dict[str, Any]:
+    """The entries of a member-keyed setting (keys are seeds, as text) for ``seeds``."""
+    return {seed: value for seed, value in by_member.items() if int(seed) in seeds}
+
+
 def train_split(
     config: TrainConfig,
     run_dir: str | Path,
@@ -433,12 +438,8 @@ def train_split(
         part = copy.deepcopy(config)  # already resolved
         part.run.seeds = seeds
         # what is keyed by member goes to the member's worker
-        part.reward.seed_graphs = {
-            seed: graph for seed, graph in config.reward.seed_graphs.items() if int(seed) in seeds
-        }
-        part.run.stream_seeds = {
-            seed: drawn for seed, drawn in config.run.stream_seeds.items() if int(seed) in seeds
-        }
+        part.reward.seed_graphs = _members_of(config.reward.seed_graphs, seeds)
+        part.run.stream_seeds = _members_of(config.run.stream_seeds, seeds)
         shows = progress and k == 0 and backend == "local" and job is train_part
         fn = functools.partial(train_part, progress=True) if shows else job
         part_dir = run.part(k).path

@@ -47,7 +47,7 @@ def _pair(env_id: str, kwargs: dict):
 
     reference = gymnasium.make(env_id, disable_env_checker=True, **kwargs)
     _loads_in_player_order(reference)
-    lean = gymnasium.make(_lean_spec(env_id, kwargs), disable_env_checker=True, **kwargs)
+    lean = gymnasium.make(_lean_spec(env_id), disable_env_checker=True, **kwargs)
     assert type(lean.unwrapped) is Foraging
     assert type(reference.unwrapped) is not Foraging
     return reference, lean
