@@ -25,7 +25,7 @@ import argparse
 import functools
 import json
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,24 +127,36 @@ def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
     }
 
 
+LEGEND_TERMS: dict[str, Callable[[str], str | None]] = {
+    "exploration.eps_end": lambda v: f", floor {v}",
+    "exploration.kind": lambda v: f", {v}",
+    "replay.batch_size": lambda v: ", EPyMARL's updates",
+    "learner.reward_center": lambda v: ", centred" if v == "true" else None,
+    "learner.truncation_terminal": lambda v: ", limit terminal" if v == "true" else None,
+    "network.hidden": lambda v: f", MLP {v}",
+    "learner.grad_clip": lambda v: f", gradients clipped at {v}",
+    "learner.reward_scale": lambda v: ", rewards unscaled" if v == "false" else None,
+}
+"""How an override reads in a figure's legend (None: not worth a word)."""
+
+
+def _legend_terms(run: dict[str, Any]) -> str:
+    """The run's overrides, and an algorithm's older definition, in legend words."""
+    said = dict(o.partition("=")[::2] for o in run["overrides"])
+    if "replay.batch_size" in said:  # EPyMARL's updates clip at 10: said once
+        said.pop("learner.grad_clip", None)
+    terms = [term(said[key]) for key, term in LEGEND_TERMS.items() if key in said]
+    if "reward.aggregator=relational" in _unlike_now(run):
+        terms.append(", own rewards")
+    return "".join(t for t in terms if t)
+
+
 def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
     fig, ax = pyplot().subplots(figsize=(9, 3.6))
     for run in runs:
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
-        said = dict(o.partition("=")[::2] for o in run["overrides"])
-        floor = f", floor {said['exploration.eps_end']}" if "exploration.eps_end" in said else ""
-        kind = f", {said['exploration.kind']}" if "exploration.kind" in said else ""
-        regime = ", EPyMARL's updates" if "replay.batch_size" in said else ""
-        center = ", centred" if said.get("learner.reward_center") == "true" else ""
-        limit = ", limit terminal" if said.get("learner.truncation_terminal") == "true" else ""
-        width = f", MLP {said['network.hidden']}" if "network.hidden" in said else ""
-        clipped = "learner.grad_clip" in said and not regime  # EPyMARL's updates clip at 10
-        clip = f", gradients clipped at {said['learner.grad_clip']}" if clipped else ""
-        unscaled = ", rewards unscaled" if said.get("learner.reward_scale") == "false" else ""
-        own = ", own rewards" if "reward.aggregator=relational" in _unlike_now(run) else ""
-        seeds = f"{len(run['seeds'])} seeds{floor}{kind}{regime}{center}{limit}{width}{clip}"
-        seeds += f"{unscaled}{own}"
+        seeds = f"{len(run['seeds'])} seeds{_legend_terms(run)}"
         label = f"{run['algo'].upper()}, {run['episodes']} episodes ({seeds})"
         (line,) = ax.plot(c["episode"], mean, label=label)
         if "per_seed" in c:  # each seed thin: with few seeds a 95% band says little
