@@ -39,6 +39,13 @@ def _cpu_of(argv: list[str], cwd: Path | None = None) -> float:
     return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+def epymarl_argv(python: str, algo: str, task: str, limit: int) -> list[str]:
+    """EPyMARL's ``src/main.py`` training ``algo`` (its config file) on a Gymnasium id, CPU
+    only; sacred's ``with`` settings may follow."""
+    argv = [python, "main.py", f"--config={algo}", "--env-config=gymma", "with"]
+    return [*argv, f"env_args.key={task}", f"env_args.time_limit={limit}", "use_cuda=False"]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--epymarl", type=Path, required=True, help="an EPyMARL checkout")
@@ -49,9 +56,8 @@ def main() -> None:
     parser.add_argument("--epymarl-commit", help="the checkout's commit, for the record")
     parser.add_argument("--out", type=Path, default=OUT)
     args = parser.parse_args()
-    epymarl = [args.epymarl_python, "main.py", "--config=vdn", "--env-config=gymma", "with"]
-    epymarl += [f"env_args.key={args.task}", f"env_args.time_limit={args.limit}"]
-    epymarl += [f"t_max={args.steps}", "use_cuda=False", f"test_interval={10 * args.steps}"]
+    epymarl = epymarl_argv(args.epymarl_python, "vdn", args.task, args.limit)
+    epymarl += [f"t_max={args.steps}", f"test_interval={10 * args.steps}"]
     result = {
         "date": datetime.date.today().isoformat(),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores",

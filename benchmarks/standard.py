@@ -44,6 +44,9 @@ from third_party import Bench, Method, _pm, compare, random_returns, train, trai
 ROOT = Path(__file__).resolve().parent.parent
 
 
+EPYMARL = ROOT / "results" / "standard" / "epymarl_learning.json"
+"""EPyMARL's own learning curves on this machine (``benchmarks/epymarl_learning.py``)."""
+
 HOW_RUN = ("run.workers=",)
 """Overrides that change how a run is run, not what it computes: not shown as settings."""
 
@@ -151,7 +154,11 @@ def _legend_terms(run: dict[str, Any]) -> str:
     return "".join(t for t in terms if t)
 
 
-def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
+def figure(
+    task: str, runs: list[dict[str, Any]], path: Path, epymarl: dict[str, Any] | None = None
+) -> None:
+    """The task's greedy test curves, with EPyMARL's own (``epymarl``: its runs per
+    algorithm, from ``epymarl_learning.py``) in black."""
     fig, ax = pyplot().subplots(figsize=(9, 3.6))
     for run in runs:
         c = run["curve"]
@@ -164,6 +171,15 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
                 ax.plot(c["episode"], curve, color=line.get_color(), lw=0.5, alpha=0.35)
         else:
             ax.fill_between(c["episode"], mean - half, mean + half, alpha=0.2)
+    for algo, theirs in (epymarl or {}).items():
+        T = min(len(r["return"]) for r in theirs["runs"])  # the tests every seed has
+        episode_ST = np.array([r["episode"][:T] for r in theirs["runs"]], dtype=float)
+        return_ST = np.array([r["return"][:T] for r in theirs["runs"]])
+        label = f"EPyMARL {algo.upper()}, its defaults, {theirs['steps'] / 1e6:.2g}M steps"
+        label += f" ({len(theirs['runs'])} seeds, this machine)"
+        ax.plot(episode_ST.mean(0), return_ST.mean(0), color="black", ls="-.", label=label)
+        for episode_T, return_T in zip(episode_ST, return_ST, strict=True):
+            ax.plot(episode_T, return_T, color="black", lw=0.5, alpha=0.35)
     ax.axhline(runs[0]["random"]["mean"], color="grey", ls="--", label="random")
     ax.set(xlabel="training episode", ylabel="greedy team return", title=task)
     # Beside the axes, not over the curves: a task compared under many settings has many.
@@ -172,7 +188,7 @@ def figure(task: str, runs: list[dict[str, Any]], path: Path) -> None:
     save_figure(fig, path, dpi=110)
 
 
-def markdown(results: dict[str, Any]) -> str:
+def markdown(results: dict[str, Any], epymarl: dict[str, Any] | None = None) -> str:
     rows = [
         "# Standard cooperative benchmarks: IQL, VDN and QMIX with relnet's defaults",
         "",
@@ -201,6 +217,26 @@ def markdown(results: dict[str, Any]) -> str:
             f" | {_pm(r['random'])} | {r['seeds_above_random']}/{len(r['seeds'])}"
             f" | {' | '.join(paper)} | {r['train_wall_s']:.0f} |"
         )
+    if epymarl:
+        rows += [
+            "",
+            "EPyMARL itself on this machine (`benchmarks/epymarl_learning.py`: its"
+            " `--config=ALGO --env-config=gymma` defaults; the paper's hyperparameters were"
+            " tuned per task and are not in its repository):",
+            "",
+            "| task | algo | env steps per seed | seeds | greedy tests | maximum (at step)"
+            " | average |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for env, algos in epymarl.items():
+            for algo, r in algos.items():
+                seeds = ", ".join(str(run["seed"]) for run in r["runs"])
+                rows.append(
+                    f"| {env} | {algo} | {r['steps'] / 1e6:.2f}M | {seeds}"
+                    f" | {r['test_episodes']} episodes every {r['test_every']:,} steps"
+                    f" | {_pm(r['maximum'])}"
+                    f" ({r['maximum_at_step']}) | {_pm(r['average'])} |"
+                )
     return "\n".join(rows) + "\n"
 
 
@@ -342,12 +378,13 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
 def write(out: Path, results: dict[str, Any], tasks: Sequence[str]) -> dict[str, Any]:
     """The results file, its table, and the figure of every task of ``tasks`` it has runs of."""
     out.mkdir(parents=True, exist_ok=True)
+    epymarl = json.loads(EPYMARL.read_text())["tasks"] if EPYMARL.exists() else {}
     for name in tasks:
         if task_runs := [r for r in results["runs"] if r["task"] == name]:
-            figure(name, task_runs, out / f"{name}.png")
+            figure(name, task_runs, out / f"{name}.png", epymarl.get(TASKS[name].env))
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "results.md").write_text(markdown(results))
-    print(markdown(results))
+    (out / "results.md").write_text(markdown(results, epymarl))
+    print(markdown(results, epymarl))
     return results
 
 

@@ -77,3 +77,47 @@ def test_a_benchmark_row_is_replaced_only_by_a_run_of_the_same_settings(
         r["value"]
         for r in merged(path, [run(6.0, algo="iql", aggregator="relational")], 20)["runs"]
     ] == [6.0]
+
+
+def test_epymarl_curves_are_read_from_sacred_and_summed_up_over_the_tests_all_seeds_have(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmarks/epymarl_learning.py --ingest: returns as sacred stores them (jsonpickled
+    numpy scalars), episodes at each test interpolated from the episode counter, and
+    EPyMARL's maximum (the test with the best mean over seeds) and average taken over the
+    tests every seed reached (a run stopped early does not shorten the others' records)."""
+    import json
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import epymarl_learning
+
+    def scalar(x: float) -> dict:
+        return {"py/object": "numpy.float64", "dtype": "float64", "value": x}
+
+    def sacred_run(name: str, seed: int, returns: list[float]) -> Path:
+        run = tmp_path / name
+        run.mkdir()
+        steps = [50 + 1000 * t for t in range(len(returns))]
+        info = {
+            "test_return_mean": [scalar(r) for r in returns],
+            "test_return_mean_T": steps,
+            "episode": [scalar(0.0), scalar(100.0)],  # 100 episodes per 5000 steps
+            "episode_T": [0, 5000],
+        }
+        (run / "info.json").write_text(json.dumps(info))
+        config = {"seed": seed, "test_interval": 1000, "test_nepisode": 20}
+        (run / "config.json").write_text(json.dumps(config))
+        return run
+
+    one = sacred_run("1", 7, [0.0, 0.2, 0.6, 0.4])
+    two = sacred_run("2", 8, [0.0, 0.4, 0.2])  # stopped a test earlier
+    out = tmp_path / "out.json"
+    argv = ["--task", "lbforaging:Foraging-8x8-2p-2f-coop-v3", "--ingest", str(one), str(two)]
+    epymarl_learning.main([*argv, "--out", str(out)])
+    result = json.loads(out.read_text())["tasks"]["lbforaging:Foraging-8x8-2p-2f-coop-v3"]["vdn"]
+    assert [run["seed"] for run in result["runs"]] == [7, 8]
+    assert result["runs"][0]["episode"] == [1, 21, 41, 61]
+    assert result["maximum"]["mean"] == pytest.approx(0.4)  # (0.6 + 0.2) / 2 at step 2050
+    assert result["maximum_at_step"] == 2050
+    assert result["average"]["mean"] == pytest.approx((0.8 / 3 + 0.6 / 3) / 2, abs=1e-4)
+    assert result["steps"] == 2050
