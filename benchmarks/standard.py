@@ -61,8 +61,15 @@ class Task:
     """Algorithm -> the paper's (maximum, average) return with parameter sharing, as
     printed in arXiv 2006.07869v4, Tables 3 and 6 (5 seeds, 95% CI; 2M environment steps
     on LBF and MPE, 4M on RWARE)."""
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    """The env's keyword arguments (``--env-arg``)."""
 
 
+PAPER_10X10 = {
+    "iql": ("0.93 ± 0.02", "0.54 ± 0.02"),
+    "vdn": ("0.84 ± 0.08", "0.40 ± 0.05"),
+    "qmix": ("0.84 ± 0.08", "0.32 ± 0.07"),
+}
 TASKS: dict[str, Task] = {
     "lbf-5x5": Task("lbforaging:Foraging-5x5-2p-1f-v3", 1000),
     "lbf-8x8-coop": Task(
@@ -77,11 +84,15 @@ TASKS: dict[str, Task] = {
     "lbf-10x10-3p-3f": Task(
         "lbforaging:Foraging-10x10-3p-3f-v3",
         4000,
-        {
-            "iql": ("0.93 ± 0.02", "0.54 ± 0.02"),
-            "vdn": ("0.84 ± 0.08", "0.40 ± 0.05"),
-            "qmix": ("0.84 ± 0.08", "0.32 ± 0.07"),
-        },
+        PAPER_10X10,
+    ),
+    # The same task with lbforaging 1.x's food levels, the paper's (relnet_envs.foraging):
+    # 2.0.0 draws a quarter of its foods at a level only all three players can load.
+    "lbf-10x10-3p-3f-1x": Task(
+        "lbforaging:Foraging-10x10-3p-3f-v3",
+        4000,
+        PAPER_10X10,
+        kwargs={"food_levels": "1.x"},
     ),
     "rware-tiny-2ag": Task(
         "rware:rware-tiny-2ag-v2",
@@ -256,7 +267,7 @@ def _unlike_now(run: dict[str, Any]) -> list[str]:
 @functools.cache
 def _unlike(task: str, algo: str, episodes: int, overrides: tuple, config: str) -> tuple:
     """``_unlike_now`` of one row, resolved once (the key, the table and the legend ask)."""
-    bench = Bench(env=TASKS[task].env, settings=ALGOS[algo])
+    bench = Bench(TASKS[task].env, TASKS[task].kwargs, settings=ALGOS[algo])
     now = resolve_config(train_config(bench, Method(algo), [0], episodes, list(overrides)))
     now = now.to_dict()
     unlike = []
@@ -340,7 +351,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     for name in tasks:
         task, random_ESA = TASKS[name], None
         for algo in algos:
-            bench = Bench(env=task.env, settings=ALGOS[algo])
+            bench = Bench(task.env, task.kwargs, settings=ALGOS[algo])
             episodes = args.episodes or task.episodes
             config = train_config(bench, Method(algo), seeds, episodes, args.set)
             run_dir = args.out / f"{name}-{algo}"
@@ -381,7 +392,8 @@ def write(out: Path, results: dict[str, Any], tasks: Sequence[str]) -> dict[str,
     epymarl = json.loads(EPYMARL.read_text())["tasks"] if EPYMARL.exists() else {}
     for name in tasks:
         if task_runs := [r for r in results["runs"] if r["task"] == name]:
-            figure(name, task_runs, out / f"{name}.png", epymarl.get(TASKS[name].env))
+            theirs = None if TASKS[name].kwargs else epymarl.get(TASKS[name].env)
+            figure(name, task_runs, out / f"{name}.png", theirs)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
     (out / "results.md").write_text(markdown(results, epymarl))
     print(markdown(results, epymarl))

@@ -742,6 +742,20 @@ BUGS: list[tuple] = [
         "part.reward.seed_graphs = _members_of({}, seeds)",
         ["tests/marl/test_seed_graphs.py"],
     ),
+    (
+        "the paper's food levels (lbforaging 1.x's) put a coop task's foods one below the sum",
+        "relnet_envs/foraging.py",
+        "        if self._below_sum and not self.force_coop:",
+        "        if self._below_sum:",
+        ["tests/envs/test_foraging.py"],
+    ),
+    (
+        "food_levels='1.x' draws lbforaging 2.0.0's levels, and the default 1.x's",
+        "relnet_envs/foraging.py",
+        'self._below_sum = food_levels == "1.x"',
+        'self._below_sum = food_levels != "1.x"',
+        ["tests/envs/test_foraging.py"],
+    ),
 ]
 
 

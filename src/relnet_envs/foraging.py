@@ -23,6 +23,15 @@ resolves them in the order of a ``set`` of players (their memory addresses; see
 ``Foraging-*`` id, only under lbforaging 2.0.0 (the release it is tested against, step for
 step: ``tests/envs/test_foraging.py``; its grid observation cannot be built there at all,
 so only the vector one is reproduced).
+
+**The EPyMARL paper's food levels** (``food_levels="1.x"``, ``--env-arg food_levels=1.x``).
+Every lbforaging 1.x release, the paper's (arXiv 2006.07869, 2021) included, drew a food's
+level with ``randint(1, sum)``: below the sum of the (three lowest) players' levels.
+lbforaging 2.0.0 draws it up to that sum itself (commit 01ddb39, 2023-11-08), so in
+10x10-3p-3f a quarter of the foods need all three players loading at once, where 1.x
+had one in forty (players of level 1 or 2 in both). Coop tasks are unchanged (every food
+at the sum in both), and so is everything else here; 1.0.15 also never placed a player in
+the last row or column, which 1.0.16 changed and this does not reproduce.
 """
 
 from __future__ import annotations
@@ -36,11 +45,23 @@ NONE, NORTH, SOUTH, WEST, EAST, LOAD = range(6)
 _MOVES = {NORTH: (-1, 0), SOUTH: (1, 0), WEST: (0, -1), EAST: (0, 1)}
 
 
+FOOD_LEVELS = ("2.0", "1.x")
+"""How a food's level is drawn: lbforaging 2.0.0's rule, or every 1.x release's (above)."""
+
+
 class Foraging(ForagingEnv):
     """lbforaging's ``ForagingEnv`` (vector observations) with a lean step."""
 
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
+    def __init__(self, *args: Any, food_levels: str = "2.0", **kwargs: Any) -> None:
+        if food_levels not in FOOD_LEVELS:
+            raise ValueError(f"food_levels={food_levels!r}: one of {', '.join(FOOD_LEVELS)}")
         super().__init__(*args, **kwargs)
+        if food_levels == "1.x" and self.max_food_level is not None:
+            raise ValueError(
+                "food_levels='1.x' draws below the players' sum; lbforaging 1.x had no"
+                " max_food_level"
+            )
+        self._below_sum = food_levels == "1.x"
         self._valid: list[list[bool]] = []
         self._per = 3 if self._observe_agent_levels else 2  # a player's row, level or not
         unseen = [-1.0, -1.0, 0.0]  # a food's or a player's row when it is out of sight
@@ -57,6 +78,12 @@ class Foraging(ForagingEnv):
             for player in self.players:
                 player.position = None
         return super().reset(seed=seed, options=options)
+
+    def spawn_food(self, max_num_food: int, min_levels: Any, max_levels: Any) -> None:
+        if self._below_sum and not self.force_coop:  # coop: every food at the sum in 1.x too
+            # 1.x's randint(min, sum): one below 2.0.0's bound, where that leaves a range
+            max_levels = np.where(max_levels > min_levels, max_levels - 1, max_levels)
+        super().spawn_food(max_num_food, min_levels, max_levels)
 
     def _gen_valid_moves(self) -> None:
         rows, cols = self.field.shape

@@ -38,17 +38,27 @@ TASKS = [  # (id, extra kwargs): sight within the field, three and four players,
 ]
 
 
-def _pair(env_id: str, kwargs: dict):
+def _lean(env_id: str, kwargs: dict):
     import gymnasium
     import lbforaging  # noqa: F401  (registers the ids)
 
     from relnet_envs.foraging import Foraging
-    from relnet_envs.gymma import _lean_spec, _loads_in_player_order
+    from relnet_envs.gymma import _lean_spec
 
-    reference = gymnasium.make(env_id, disable_env_checker=True, **kwargs)
-    _loads_in_player_order(reference)
     lean = gymnasium.make(_lean_spec(env_id), disable_env_checker=True, **kwargs)
     assert type(lean.unwrapped) is Foraging
+    return lean
+
+
+def _pair(env_id: str, kwargs: dict):
+    import gymnasium
+
+    from relnet_envs.foraging import Foraging
+    from relnet_envs.gymma import _loads_in_player_order
+
+    lean = _lean(env_id, kwargs)
+    reference = gymnasium.make(env_id, disable_env_checker=True, **kwargs)
+    _loads_in_player_order(reference)
     assert type(reference.unwrapped) is not Foraging
     return reference, lean
 
@@ -109,3 +119,50 @@ def test_the_lean_env_plays_lbforagings_episodes(env_id: str, kwargs: dict) -> N
     assert events["rewarded"] >= 20, events
     assert events["ended early"] >= 5, events
     assert events["penalised"] >= 5 or not kwargs.get("penalty"), events
+
+
+def _food_levels_against_the_sum(env_id: str, **kwargs) -> set[int]:
+    """Each spawned food's level minus the sum of the players' three lowest levels, over
+    seeded resets (0: the food needs every one of them at that level sum)."""
+    env = _lean(env_id, kwargs).unwrapped
+    seen = set()
+    for seed in range(300):
+        env.reset(seed=seed)
+        bound = sum(sorted(p.level for p in env.players)[:3])
+        seen |= {int(level) - bound for level in env.field[env.field > 0]}
+    return seen
+
+
+@pytest.mark.parametrize("env_id", ["Foraging-10x10-3p-3f-v3", "Foraging-5x5-2p-1f-v3"])
+def test_the_papers_food_levels_stay_below_the_players_sum(env_id: str) -> None:
+    """``food_levels="1.x"``: lbforaging 1.x's randint(1, sum), one level below 2.0.0's
+    bound and nothing else (the levels just below it still drawn)."""
+    assert max(_food_levels_against_the_sum(env_id)) == 0
+    assert max(_food_levels_against_the_sum(env_id, food_levels="1.x")) == -1
+
+
+def test_the_papers_food_levels_leave_coop_tasks_and_the_rest_as_they_are() -> None:
+    """In a coop task every food is at the players' sum under either rule: the same
+    episodes, number for number."""
+    default = _lean("Foraging-8x8-2p-2f-coop-v3", {})
+    paper = _lean("Foraging-8x8-2p-2f-coop-v3", {"food_levels": "1.x"})
+    rng = np.random.default_rng(3)
+    for seed in range(20):
+        _same(default.reset(seed=seed)[0], paper.reset(seed=seed)[0])
+        for _ in range(10):
+            actions = _walker(default, rng)
+            step_default, step_paper = default.step(actions), paper.step(actions)
+            _same(step_default[0], step_paper[0])
+            assert step_default[1:4] == step_paper[1:4]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"food_levels": "1.0"}, "food_levels='1.0': one of 2.0, 1.x"),
+        ({"food_levels": "1.x", "max_food_level": 2}, "lbforaging 1.x had no max_food_level"),
+    ],
+)
+def test_food_levels_it_cannot_draw_are_refused(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        _lean("Foraging-10x10-3p-3f-v3", kwargs)
