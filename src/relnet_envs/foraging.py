@@ -53,6 +53,7 @@ class Foraging(ForagingEnv):
     """lbforaging's ``ForagingEnv`` (vector observations) with a lean step."""
 
     def __init__(self, *args: Any, food_levels: str = "2.0", **kwargs: Any) -> None:
+        food_levels = str(food_levels)  # --env-arg food_levels=2.0 arrives as a number
         if food_levels not in FOOD_LEVELS:
             raise ValueError(f"food_levels={food_levels!r}: one of {', '.join(FOOD_LEVELS)}")
         super().__init__(*args, **kwargs)

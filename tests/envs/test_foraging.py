@@ -138,6 +138,7 @@ def test_the_papers_food_levels_stay_below_the_players_sum(env_id: str) -> None:
     """``food_levels="1.x"``: lbforaging 1.x's randint(1, sum), one level below 2.0.0's
     bound and nothing else (the levels just below it still drawn)."""
     assert max(_food_levels_against_the_sum(env_id)) == 0
+    assert max(_food_levels_against_the_sum(env_id, food_levels=2.0)) == 0  # as --env-arg
     assert max(_food_levels_against_the_sum(env_id, food_levels="1.x")) == -1
 
 
