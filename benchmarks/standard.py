@@ -171,6 +171,8 @@ def figure(
     """The task's greedy test curves, with EPyMARL's own (``epymarl``: its runs per
     algorithm, from ``epymarl_learning.py``) in black."""
     fig, ax = pyplot().subplots(figsize=(9, 3.6))
+    from matplotlib.ticker import MaxNLocator  # after pyplot() has chosen the backend
+
     for run in runs:
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
@@ -183,16 +185,17 @@ def figure(
         else:
             ax.fill_between(c["episode"], mean - half, mean + half, alpha=0.2)
     for algo, theirs in (epymarl or {}).items():
-        T = min(len(r["return"]) for r in theirs["runs"])  # the tests every seed has
+        T = min(len(r["return"]) for r in theirs["runs"])  # the mean: tests every seed has
         episode_ST = np.array([r["episode"][:T] for r in theirs["runs"]], dtype=float)
         return_ST = np.array([r["return"][:T] for r in theirs["runs"]])
-        label = f"EPyMARL {algo.upper()}, its defaults, {theirs['steps'] / 1e6:.2g}M steps"
-        label += f" ({len(theirs['runs'])} seeds, this machine)"
+        label = f"EPyMARL {algo.upper()}, its defaults ({len(theirs['runs'])} seeds, this"
+        label += f" machine; mean to {theirs['steps'] / 1e6:.2g}M steps)"
         ax.plot(episode_ST.mean(0), return_ST.mean(0), color="black", ls="-.", label=label)
-        for episode_T, return_T in zip(episode_ST, return_ST, strict=True):
-            ax.plot(episode_T, return_T, color="black", lw=0.5, alpha=0.35)
+        for run in theirs["runs"]:  # each seed thin, to its own end
+            ax.plot(run["episode"], run["return"], color="black", lw=0.5, alpha=0.35)
     ax.axhline(runs[0]["random"]["mean"], color="grey", ls="--", label="random")
     ax.set(xlabel="training episode", ylabel="greedy team return", title=task)
+    ax.xaxis.set_major_locator(MaxNLocator(nbins=6))  # 40,000-episode axes too
     # Beside the axes, not over the curves: a task compared under many settings has many.
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
