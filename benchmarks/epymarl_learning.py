@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from against_epymarl import ONE_THREAD, epymarl_argv
-from relnet_marl.stats import mean_ci95
+from standard import maximum_and_average
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "results" / "standard" / "epymarl_learning.json"
@@ -57,14 +57,11 @@ def read_run(info_json: Path) -> dict[str, list]:
 def summarise(runs: list[dict[str, list]]) -> dict[str, Any]:
     """EPyMARL's maximum and average returns over the tests all the seeds have."""
     T = min(len(r["return"]) for r in runs)
-    curve_ST = np.array([r["return"][:T] for r in runs])
-    best = int(curve_ST.mean(0).argmax())
-    at_best, at_best_ci = mean_ci95(curve_ST[:, best].tolist())
-    average, average_ci = mean_ci95(curve_ST.mean(1).tolist())
+    best, maximum, average = maximum_and_average(np.array([r["return"][:T] for r in runs]))
     return {
-        "maximum": {"mean": round(at_best, 4), "ci95": round(at_best_ci, 4)},
+        "maximum": maximum,
         "maximum_at_step": runs[0]["steps"][best],
-        "average": {"mean": round(average, 4), "ci95": round(average_ci, 4)},
+        "average": average,
         "steps": runs[0]["steps"][T - 1],
     }
 

@@ -116,6 +116,17 @@ ALGOS: dict[str, dict[str, Any]] = {
 }
 
 
+def maximum_and_average(curve_ST: np.ndarray) -> tuple[int, dict[str, float], dict[str, float]]:
+    """EPyMARL's two metrics of the seeds' test curves ``(S, T)``: the test at which the
+    mean over seeds is highest (its index, mean and 95% interval), and each seed's mean
+    over its tests (their mean and interval)."""
+    best = int(curve_ST.mean(0).argmax())
+    at_best, at_best_ci = mean_ci95(curve_ST[:, best].tolist())
+    average, average_ci = mean_ci95(curve_ST.mean(1).tolist())
+    maximum = {"mean": round(at_best, 4), "ci95": round(at_best_ci, 4)}
+    return best, maximum, {"mean": round(average, 4), "ci95": round(average_ci, 4)}
+
+
 def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
     """EPyMARL's maximum and average returns from the seeds' greedy test curves."""
     tests, curves_ST = None, []
@@ -124,14 +135,12 @@ def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
         tests = metrics.test_episodes_T
         curves_ST.append(metrics.test_TA.sum(1))
     curve_ST = np.array(curves_ST)
-    best = int(curve_ST.mean(0).argmax())
-    at_best, at_best_ci = mean_ci95(curve_ST[:, best].tolist())
-    average, average_ci = mean_ci95(curve_ST.mean(1).tolist())
+    best, maximum, average = maximum_and_average(curve_ST)
     means = [mean_ci95(curve_ST[:, t].tolist()) for t in range(curve_ST.shape[1])]
     return {
-        "maximum": {"mean": round(at_best, 4), "ci95": round(at_best_ci, 4)},
+        "maximum": maximum,
         "maximum_at_episode": int(tests[best]),
-        "average": {"mean": round(average, 4), "ci95": round(average_ci, 4)},
+        "average": average,
         "curve": {
             "episode": [int(e) for e in tests],
             "mean": [round(m, 4) for m, _ in means],
@@ -398,8 +407,9 @@ def write(out: Path, results: dict[str, Any], tasks: Sequence[str]) -> dict[str,
             theirs = None if TASKS[name].kwargs else epymarl.get(TASKS[name].env)
             figure(name, task_runs, out / f"{name}.png", theirs)
     (out / "results.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "results.md").write_text(markdown(results, epymarl))
-    print(markdown(results, epymarl))
+    table = markdown(results, epymarl)
+    (out / "results.md").write_text(table)
+    print(table)
     return results
 
 
