@@ -37,7 +37,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,25 +151,25 @@ def train_config(
 
 
 def train(config: TrainConfig, run_dir: Path) -> float:
-    """Train (or resume, or reuse) the run in ``run_dir``; the training wall time in s."""
+    """Train (or resume, or reuse) the run in ``run_dir``; its training wall time in s over
+    every sitting that trained it, as its checkpoints count it (a run too long for one
+    sitting is resumed in the next)."""
     wall_file = run_dir / "benchmark_wall.json"
     try:
         run = open_or_resume(config, run_dir)
     except ConfigError as exc:
         raise SystemExit(f"{exc} (pass another --out, or remove the directory)") from None
-    done_before, trainer, resumed = 0.0, run.trainer, run.resumed
-    if resumed and wall_file.exists():
-        done_before = float(json.loads(wall_file.read_text())["train_wall_s"])
-    if resumed and trainer.episode >= trainer.episodes:
+    trainer = run.trainer
+    if run.resumed and trainer.episode >= trainer.episodes and wall_file.exists():
         print(f"  {run_dir}: finished run, reused", file=sys.stderr)
-        return done_before
-    what = f"resuming at episode {trainer.episode}" if resumed else "training"
+        return float(json.loads(wall_file.read_text())["train_wall_s"])
+    what = f"resuming at episode {trainer.episode}" if run.resumed else "training"
     print(f"  {run_dir}: {what}, {trainer.episodes} episodes", file=sys.stderr)
-    start = time.perf_counter()
-    run.train(progress=sys.stderr.isatty())
-    wall = done_before + time.perf_counter() - start
-    wall_file.write_text(json.dumps({"train_wall_s": round(wall, 1)}) + "\n")
-    return wall
+    cost = run.train_costed(progress=sys.stderr.isatty())
+    wall_file.write_text(
+        json.dumps({"train_wall_s": round(cost["wall_s"], 1), "cpu_s": cost["cpu_s"]}) + "\n"
+    )
+    return cost["wall_s"]
 
 
 def random_returns(env_config: EnvConfig, seeds: Sequence[int], episodes: int) -> np.ndarray:

@@ -44,10 +44,9 @@ class Response:
     """One member's greedy joint policy against each agent's best response."""
 
     seed: int
-    weights: tuple[float, ...]
-    """The member's team reward weights ``c_j`` (its own graph's)."""
     team_value: float
-    """The greedy joint policy's discounted team value from the start."""
+    """The greedy joint policy's discounted team value from the start, under the member's
+    own graph's weights (``member_weights``)."""
     gains: dict[str, float]
     """Per agent: its best response's team value minus the greedy policy's."""
     models: tuple[tuple[JointModel, JointModel], ...] = field(repr=False, compare=False, default=())
@@ -84,7 +83,7 @@ def responses(trainer: Trainer) -> list[Response]:
         values = _solved(models, c_A, gamma)
         gains = {a: best - greedy for a, (best, greedy) in zip(trainer.agents, values, strict=True)}
         team = values[0][1]
-        out.append(Response(seed, tuple(c_A.tolist()), team, gains, models))
+        out.append(Response(seed, team, gains, models))
     return out
 
 

@@ -96,9 +96,9 @@ def test_greedy_value_is_the_policys_episode_and_best_responses_lie_below_the_op
         assert episode < 0
         assert min(gains) > 1.0
     # one agent that gains is enough to leave an equilibrium; red alone at its best is one
-    response = best_response.Response(0, (1.0, 2.0), episode, dict(zip("rb", gains, strict=True)))
+    response = best_response.Response(0, episode, dict(zip("rb", gains, strict=True)))
     assert not response.equilibrium
-    assert best_response.Response(0, (1.0, 2.0), episode, {"r": gains[0]}).equilibrium == blue_waits
+    assert best_response.Response(0, episode, {"r": gains[0]}).equilibrium == blue_waits
 
 
 TINY = ["--env", "switch", "--episodes", "20", "--no-progress", "--workers", "1"]
