@@ -791,6 +791,27 @@ BUGS: list[tuple] = [
         "        return 0, 0.0, policies.radius(c_A)",
         ["tests/marl/test_design.py"],
     ),
+    (
+        "design --ranked keeps the weights in the reverse of the want's order",
+        "relnet_marl/design.py",
+        "tie_RA[r, i], tie_RA[r, j] = 1.0, -1.0",
+        "tie_RA[r, i], tie_RA[r, j] = -1.0, 1.0",
+        ["tests/marl/test_design.py"],
+    ),
+    (
+        "a plain design ranked as if --ranked were given",
+        "relnet_marl/design.py",
+        "return self.want.ranking(self.agents) if self.ranked else ()",
+        "return self.want.ranking(self.agents)",
+        ["tests/marl/test_design.py"],
+    ),
+    (
+        "a want's ranking drops the agents wanted at the same return but the first",
+        "relnet_marl/design.py",
+        "            for hi in above\n",
+        "            for hi in above[:1]\n",
+        ["tests/marl/test_design.py"],
+    ),
 ]
 
 

@@ -453,6 +453,11 @@ def _add_design(sub: argparse._SubParsersAction) -> None:
     )
     design.add_argument("--gamma", type=float, help="default: the world's trained gamma")
     design.add_argument(
+        "--ranked",
+        action="store_true",
+        help="keep the weights in the want's order (who should get more, weighted more)",
+    )
+    design.add_argument(
         "--out",
         help="write the graph here (FILE.json), or with --verify a directory (designed.json,"
         " design.json, the training run)",
@@ -830,7 +835,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     else:
         want = design.parse_want(args.want, args.order, core.agents)
     model = enumerate_states(core)
-    policies = design.Policies(tuple(core.agents), want)
+    policies = design.Policies(tuple(core.agents), want, ranked=args.ranked)
     result = design.design(model, want, gamma, policies=policies)
     if args.avoid:
         result = _away_from(Path(args.avoid), model, result, policies)

@@ -19,6 +19,13 @@ ones); distances are measured in that plane.
 A want is a list of conditions on the outcome the solver reports (each agent's
 undiscounted return): ``red=4.4``, ``blue>0``, ``green>=3.5``, and an order (the agents'
 returns strictly descending: on Switch, the order of arrival).
+
+Ranked (``ranked=True``, ``relnet design --ranked``): the weights are also kept in the
+want's order, an agent wanted to get more weighted more, as far from a tie as from the
+region's boundaries (the tie planes ``c_i = c_j`` join the programme). Why: a VDN team
+tends to learn its agents' priorities in the order of their weights, whatever the optimum
+says (read from the trained seeds of Switch-4's designs: the README, "The graph for a
+behaviour").
 """
 
 from __future__ import annotations
@@ -101,6 +108,28 @@ class Want:
                 total += outcome[then] - outcome[first] + 0.1
         return total
 
+    def ranking(self, agents: Sequence[str]) -> tuple[tuple[int, int], ...]:
+        """Pairs ``(i, j)`` of agent indices the want puts ``i`` above ``j``: adjacent in
+        its order, else every pair of adjacent groups of its exact returns (``=``),
+        descending (agents wanted at the same return are not ranked)."""
+        index = {a: k for k, a in enumerate(agents)}
+        if self.order:
+            groups = [[a] for a in self.order]
+        else:
+            exact = {c.agent: c.value for c in self.conditions if c.op == "="}
+            groups = []
+            for a in sorted(exact, key=lambda a: -exact[a]):
+                if groups and exact[groups[-1][0]] - exact[a] <= TOL:
+                    groups[-1].append(a)
+                else:
+                    groups.append([a])
+        return tuple(
+            (index[hi], index[lo])
+            for above, below in itertools.pairwise(groups)
+            for hi in above
+            for lo in below
+        )
+
     def __str__(self) -> str:
         parts = [str(c) for c in self.conditions]
         if self.order:
@@ -146,6 +175,9 @@ class Policies:
 
     agents: tuple[str, ...]
     want: Want
+    ranked: bool = False
+    """Keep the weights in the want's ranking (``Want.ranking``): its tie planes count as
+    boundaries, in ``radius`` and in ``design``'s programme."""
     found: dict[tuple[float, ...], tuple[tuple[float, ...], np.ndarray]] = field(
         default_factory=dict
     )
@@ -186,12 +218,19 @@ class Policies:
             best = max(best, float(np.min(value_K[moving] / plane_K[moving], initial=math.inf)))
         return best
 
+    @property
+    def ranks(self) -> tuple[tuple[int, int], ...]:
+        """The pairs ``(i, j)`` whose weights must keep ``c_i > c_j`` (none unless ranked)."""
+        return self.want.ranking(self.agents) if self.ranked else ()
+
     def radius(self, c_A: np.ndarray) -> float:
         """The largest ball around ``c_A`` (in the plane) inside both the simplex and the
-        weights where a wanted policy stays optimal: what ``design`` maximises. A face
-        ``c_j = 0`` counts: there agent j's reward no longer counts, and ties abound."""
+        weights where a wanted policy stays optimal (ranked: and the want's ranking
+        holds): what ``design`` maximises. A face ``c_j = 0`` counts: there agent j's
+        reward no longer counts, and ties abound."""
         face = math.sqrt(1.0 - 1.0 / c_A.size)
-        return min(self.boundary_distance(c_A), float(c_A.min()) / face)
+        ties = [(c_A[i] - c_A[j]) / math.sqrt(2.0) for i, j in self.ranks]
+        return min(self.boundary_distance(c_A), float(c_A.min()) / face, *ties)
 
     def value_margin(self, c_A: np.ndarray) -> float:
         """The best wanted policy's team value at ``c_A`` minus the best unwanted one's."""
@@ -226,9 +265,12 @@ def undominated(vectors_KA: np.ndarray) -> np.ndarray:
     return vectors_KA[keep]
 
 
-def _chebyshev(good_A: np.ndarray, bad_KA: np.ndarray) -> tuple[np.ndarray, float]:
+def _chebyshev(
+    good_A: np.ndarray, bad_KA: np.ndarray, ranks: Sequence[tuple[int, int]] = ()
+) -> tuple[np.ndarray, float]:
     """The centre and radius of the largest ball (in the plane ``sum c = A``) inside the
-    simplex where ``good`` beats every ``bad`` policy; radius <= 0: nowhere."""
+    simplex where ``good`` beats every ``bad`` policy and ``c_i > c_j`` for each pair of
+    ``ranks``; radius <= 0: nowhere."""
     from scipy.optimize import linprog  # only design needs an LP solver
 
     A = good_A.size
@@ -238,7 +280,16 @@ def _chebyshev(good_A: np.ndarray, bad_KA: np.ndarray) -> tuple[np.ndarray, floa
     if (n_KA[flat_K].sum(1) <= 1e-9).any():
         return np.full(A, 1.0), -math.inf
     face = math.sqrt(1.0 - 1.0 / A)  # the distance to the face c_j = 0 is c_j / face
-    rows = np.block([[-n_KA[~flat_K], plane_K[~flat_K, None]], [-np.eye(A), np.full((A, 1), face)]])
+    tie_RA = np.zeros((len(ranks), A))  # c_i - c_j, whose in-plane norm is sqrt(2)
+    for r, (i, j) in enumerate(ranks):
+        tie_RA[r, i], tie_RA[r, j] = 1.0, -1.0
+    rows = np.block(
+        [
+            [-n_KA[~flat_K], plane_K[~flat_K, None]],
+            [-np.eye(A), np.full((A, 1), face)],
+            [-tie_RA, np.full((len(ranks), 1), math.sqrt(2.0))],
+        ]
+    )
     result = linprog(
         c=[0.0] * A + [-1.0],
         A_ub=rows,
@@ -294,9 +345,12 @@ class Design:
     escape the weights were chosen for (``away_from``; 0: not asked)."""
     escaped: int = 0
     """Of ``traps``, those one agent's best response leaves under these weights."""
+    ranked: bool = False
+    """The weights were kept in the want's ranking (``Policies.ranked``)."""
 
     def to_dict(self) -> dict:
         avoided = {"traps": self.traps, "escaped": self.escaped} if self.traps else {}
+        avoided |= {"ranked": True} if self.ranked else {}
         return {
             "agents": list(self.agents),
             "want": self.want,
@@ -332,6 +386,8 @@ def design(
     agents = tuple(model.core.agents)
     A = len(agents)
     policies = policies if policies is not None else Policies(agents, want)
+    if policies.ranked and not policies.ranks:
+        raise DesignError(f"ranked: {want} ranks no agents (give an order, or exact returns)")
     steps = grid_steps or GRID_STEPS.get(A, 4)
     for c_A in simplex_grid(A, steps):
         policies.add(model, c_A, gamma)
@@ -346,11 +402,13 @@ def design(
                 f"no weights make {want} optimal (none found on a weight grid of step"
                 f" {A / steps:.2g}): {_nearest(policies)}"
             )
-        c_A, radius = max((_chebyshev(g, bad) for g in good), key=lambda cr: cr[1])
+        ranks = policies.ranks
+        c_A, radius = max((_chebyshev(g, bad, ranks) for g in good), key=lambda cr: cr[1])
         if radius <= 1e-9:
+            where = " among the weights in its ranking" if ranks else ""
             raise DesignError(
-                f"no weights make {want} the unique optimum (every wanted policy the solver"
-                f" found is beaten or tied by another everywhere): {_nearest(policies)}"
+                f"no weights{where} make {want} the unique optimum (every wanted policy the"
+                f" solver found is beaten or tied by another everywhere): {_nearest(policies)}"
             )
         found = _confirmed(model, policies, c_A, radius, gamma, name)
         if found is not None:
@@ -388,6 +446,7 @@ def _confirmed(
         solves=policies.solves,
         gamma=gamma,
         graph=graph,
+        ranked=policies.ranked,
         **fields,
     )
 

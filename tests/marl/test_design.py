@@ -93,6 +93,55 @@ def test_the_design_is_the_unique_optimum_within_its_radius(world, conditions, o
         assert _unique(model, np.clip(c_A + 0.5 * result.radius * u_A, 0, None), want)
 
 
+def test_a_wants_ranking_puts_each_return_above_the_next_lower_ones() -> None:
+    """Exact returns descending, agents wanted at the same return unranked between them;
+    an order ranks each agent above the next."""
+    agents = ("yellow", "green", "blue", "red")
+    want = design.exactly({"red": 4.4, "blue": 3.8, "green": 3.8, "yellow": 3.2})
+    assert set(want.ranking(agents)) == {(3, 2), (3, 1), (2, 0), (1, 0)}
+    assert design.parse_want([], "green,red,blue", agents).ranking(agents) == ((1, 3), (3, 2))
+    assert design.parse_want(["blue>4"], None, agents).ranking(agents) == ()
+
+
+def test_a_ranked_design_keeps_the_wanted_order_as_far_from_a_tie_as_from_a_boundary() -> None:
+    """Switch-3, red then blue then green: the plain design weights red and blue nearly
+    alike (a learner's order follows its weights); ranked, each weight stays above the
+    next by at least the radius in the plane, and the want is still the unique optimum."""
+    model = _model("switch", n_agents=3)
+    want = design.parse_want([], "red,blue,green", model.core.agents)
+    ties = [(0, 1), (1, 2)]
+
+    def tie_distance(c_A: np.ndarray) -> float:
+        return min((c_A[i] - c_A[j]) / math.sqrt(2) for i, j in ties)
+
+    plain = design.design(model, want, gamma=0.99)
+    assert tie_distance(plain.graph.weights()) < plain.radius  # else ranking changes nothing
+    assert "ranked" not in plain.to_dict()
+    policies = design.Policies(model.core.agents, want, ranked=True)
+    ranked = design.design(model, want, gamma=0.99, policies=policies)
+    c_A = ranked.graph.weights()
+    assert ranked.radius > 0
+    assert tie_distance(c_A) >= ranked.radius - 1e-4
+    assert ranked.radius == pytest.approx(policies.radius(c_A), abs=1e-4)
+    assert _unique(model, c_A, want)
+    assert ranked.to_dict()["ranked"] is True
+
+
+def test_relnet_design_ranked_writes_descending_weights_and_refuses_a_want_without_order(
+    tmp_path, capsys
+) -> None:
+    out = tmp_path / "g.json"
+    argv = ["design", "--env", "switch", "--n-agents", "3", "--ranked"]
+    assert main([*argv, "--order", "green,red,blue", "--out", str(out)]) == 0
+    red, blue, green = resolve_graph(str(out)).weights()
+    assert green > red > blue
+    capsys.readouterr()
+    assert main([*argv, "--want", "blue>4"]) == 2
+    err = capsys.readouterr().err
+    assert "ranks no agents" in err
+    assert err.count("\n") == 1
+
+
 def test_a_want_no_weights_can_meet_is_refused_with_the_nearest() -> None:
     model = _model("switch", n_agents=2)
     want = design.parse_want(["red=4.4", "blue=4.4"], None, model.core.agents)
