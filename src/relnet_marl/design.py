@@ -506,12 +506,15 @@ def _nearest(policies: Policies) -> str:
 def summary_lines(result: Design) -> list[str]:
     """What ``relnet design`` prints."""
     weights = ", ".join(f"{a}={c:g}" for a, c in result.weights.items())
+    nearest = "it or a zero weight"
+    if result.ranked:
+        nearest = "it, a zero weight or a tie of the ranking"
     lines = [
         f"want: {result.want}",
         f"weights: {weights} (gamma {result.gamma:g})",
         f"margin: {result.value_margin:.4g} in team value over the best unwanted policy found;"
-        f" {result.boundary:.4g} to the nearest region boundary, {result.radius:.4g} to it or"
-        f" a zero weight (weights summing to {len(result.agents)})",
+        f" {result.boundary:.4g} to the nearest region boundary, {result.radius:.4g} to"
+        f" {nearest} (weights summing to {len(result.agents)})",
         f"solver: {result.solves} solves, {result.alternatives} unwanted optimal policies found",
     ]
     if result.traps:
