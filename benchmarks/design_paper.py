@@ -24,7 +24,9 @@ response to the others gains: ``relnet eval --best-response``), as ``design --ve
 records for the designed ones; the table counts them beside each share. A design away
 from those traps (``relnet design --experiment ID --avoid DIR/runs/ID --verify --seeds
 10``, its design.json and summary as ``results/design/avoid/ID.json`` and
-``ID_summary.json``) gets a column of its own.
+``ID_summary.json``) gets a column of its own, and so does a design in the want's order
+(``relnet design --experiment ID --ranked --verify --seeds 10``, as
+``results/design/ranked/ID.json`` and ``ID_summary.json``).
 """
 
 from __future__ import annotations
@@ -152,14 +154,14 @@ def paper_equilibria(reproduction: Path) -> dict[str, dict]:
     return found
 
 
-def _avoided(path: Path) -> str:
-    """An ``--avoid`` design's trained share, and the traps it was made to free."""
+def _variant(path: Path) -> str:
+    """A variant design's trained share (``--avoid``: and the traps it was made to free)."""
     if not path.exists():
         return "-"
     record = json.loads(path.read_text())
     v = record["verified"]
-    freed = f"{record['escaped']} of {record['traps']} traps freed"
-    return f"{v['holds']} of {v['seeds']} ({_margins(record)}; {freed}){misses(v)}"
+    freed = f"; {record['escaped']} of {record['traps']} traps freed" if "traps" in record else ""
+    return f"{v['holds']} of {v['seeds']} ({_margins(record)}{freed}){misses(v)}"
 
 
 def misses(share: dict) -> str:
@@ -177,8 +179,9 @@ def verified_markdown(design_dir: Path, paper_results: Path) -> str:
     lines = [
         "| experiment | wanted outcome | episodes | paper's graph: seeds at it (radius, value"
         " margin) | designed graph: seeds at it (radius, value margin) | designed away from"
-        " the paper's graph's traps (`--avoid`): seeds at it (radius, value margin) |",
-        "|---|---|---|---|---|---|",
+        " the paper's graph's traps (`--avoid`): seeds at it (radius, value margin) | designed"
+        " in the want's order (`--ranked`): seeds at it (radius, value margin) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for exp_id in EXPERIMENTS:
         path = design_dir / "verified" / f"{exp_id}.json"
@@ -194,7 +197,8 @@ def verified_markdown(design_dir: Path, paper_results: Path) -> str:
             f"| {share} of {len(theirs['seeds'])} ({_margins(m['paper'])})"
             f"{misses(equilibria.get(exp_id, {}))} "
             f"| {v['holds']} of {v['seeds']} ({_margins(m['designed'])}){misses(v)} "
-            f"| {_avoided(design_dir / 'avoid' / f'{exp_id}.json')} |"
+            f"| {_variant(design_dir / 'avoid' / f'{exp_id}.json')} "
+            f"| {_variant(design_dir / 'ranked' / f'{exp_id}.json')} |"
         )
     return "\n".join(lines) + "\n"
 
