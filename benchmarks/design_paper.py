@@ -13,6 +13,7 @@ A graph at the edge of its region is one a learner's small errors can push acros
     python benchmarks/design_paper.py --ids switch3-g
     python benchmarks/design_paper.py --verified      # results/design/verified/verified.md
     python benchmarks/design_paper.py --equilibria runs/rep   # the paper's graphs' misses
+    python benchmarks/design_paper.py --ids switch4-vdn --curves runs/rep runs/designs
 
 ``--verified`` tabulates the designed graphs trained so far (``relnet design --experiment
 ID --verify --seeds 10``, its design.json and run summary copied into
@@ -26,7 +27,10 @@ from those traps (``relnet design --experiment ID --avoid DIR/runs/ID --verify -
 10``, its design.json and summary as ``results/design/avoid/ID.json`` and
 ``ID_summary.json``) gets a column of its own, and so does a design in the want's order
 (``relnet design --experiment ID --ranked --verify --seeds 10``, as
-``results/design/ranked/ID.json`` and ``ID_summary.json``).
+``results/design/ranked/ID.json`` and ``ID_summary.json``). ``--curves REP DESIGN_RUNS``
+draws, test by test, the share of each weighting's seeds at the want
+(``results/design/curves/ID.png`` and ``.json``): the reproduction's run, and
+``DESIGN_RUNS/ID``, ``ID-avoid`` and ``ID-ranked``, each a ``relnet design --verify --out``.
 """
 
 from __future__ import annotations
@@ -203,6 +207,45 @@ def verified_markdown(design_dir: Path, paper_results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
+CURVES = {"paper's graph": "{rep}/runs/{id}", "designed": "{design}/{id}/run"}
+"""Where ``--curves`` finds each weighting's run of an experiment: the reproduction's, and
+``relnet design --verify``'s under ``--design-runs`` (``{id}-avoid``, ``{id}-ranked``: the
+variants')."""
+
+
+def share_curves(exp_id: str, runs: dict[str, Path], path: Path) -> dict[str, list]:
+    """Per weighting, the share of its seeds whose greedy test meets the want, test by test
+    (how fast and how far each graph's seeds reach it), drawn into ``path``."""
+    from relnet_marl.figures import pyplot, save_figure
+    from relnet_marl.run.metrics import read_metrics
+
+    record = json.loads((ROOT / "results" / "design" / "verified" / f"{exp_id}.json").read_text())
+    agents = record["agents"]
+    want = design.parse_want(record["want"].split(", "), None, agents)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    curves = {}
+    for label, run in runs.items():
+        metrics = [read_metrics(f, agents) for f in sorted(run.glob("metrics_seed*.csv"))]
+        holds_ST = np.array(
+            [
+                [want.holds(dict(zip(agents, t_A, strict=True))) for t_A in m.test_TA]
+                for m in metrics
+            ]
+        )
+        episodes = metrics[0].test_episodes_T.tolist()
+        curves[label] = [episodes, holds_ST.mean(0).round(3).tolist()]
+        ax.plot(episodes, holds_ST.mean(0), label=f"{label} ({len(metrics)} seeds)")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel("share of seeds at the want")
+    ax.set_title(f"{exp_id}: greedy tests at {want}", fontsize=9)
+    ax.set_ylim(-0.02, 1.02)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
+    return curves
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ids", nargs="*", default=list(EXPERIMENTS), choices=list(EXPERIMENTS))
@@ -211,7 +254,33 @@ def main() -> None:
     parser.add_argument(
         "--equilibria", type=Path, metavar="DIR", help="a finished reproduction's misses"
     )
+    parser.add_argument(
+        "--curves",
+        type=Path,
+        nargs=2,
+        metavar=("REPRODUCTION", "DESIGN_RUNS"),
+        help="the share of seeds at the want over training, per weighting, for --ids",
+    )
     args = parser.parse_args()
+    if args.curves:
+        rep, runs_dir = args.curves
+        for exp_id in args.ids:
+            runs = {
+                label: Path(p.format(rep=rep, design=runs_dir, id=exp_id))
+                for label, p in CURVES.items()
+            }
+            runs |= {
+                f"--{kind}": runs_dir / f"{exp_id}-{kind}" / "run"
+                for kind in ("avoid", "ranked")
+                if (runs_dir / f"{exp_id}-{kind}").exists()
+            }
+            runs = {k: v for k, v in runs.items() if v.exists()}
+            out = args.out / "curves" / f"{exp_id}.png"
+            out.parent.mkdir(parents=True, exist_ok=True)
+            found = share_curves(exp_id, runs, out)
+            (out.with_suffix(".json")).write_text(json.dumps(found) + "\n")
+            print(f"wrote {out}: " + ", ".join(found))
+        return
     if args.equilibria:
         found = paper_equilibria(args.equilibria)
         path = args.out / "verified" / EQUILIBRIA

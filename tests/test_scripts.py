@@ -153,3 +153,28 @@ def test_the_paper_graphs_misses_are_judged_seed_by_seed(
     share = {"holds_per_seed": [True, False, False], "equilibrium_per_seed": [False, True, False]}
     assert design_paper.misses(share) == "; misses at an equilibrium: 1 of 2"
     assert design_paper.misses({"holds_per_seed": [True], "equilibrium_per_seed": [False]}) == ""
+
+
+def test_the_share_curves_count_each_tests_seeds_at_the_want(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmarks/design_paper.py --curves: test by test, the share of a run's seeds whose
+    greedy outcome meets the experiment's want (switch2-vdn's: red 4.4, blue 3.9)."""
+    from relnet_marl.run.metrics import header
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import design_paper
+
+    agents = ["red", "blue"]
+    tests = {0: [(4.4, 3.9), (4.4, 3.9)], 1: [(3.9, 4.4), (4.4, 3.9)], 2: [(4.4, 3.8), (4.4, 3.9)]}
+    run = tmp_path / "run"
+    run.mkdir()
+    for seed, outcomes in tests.items():
+        rows = [",".join(header(agents))]
+        for k, (red, blue) in enumerate(outcomes):
+            rows.append(f"{50 * k + 49},0,0,,,1,0.1")  # a training episode, no test
+            rows.append(f"{50 * k + 50},0,0,{red},{blue},1,0.1")
+        (run / f"metrics_seed{seed}.csv").write_text("\n".join(rows) + "\n")
+    curves = design_paper.share_curves("switch2-vdn", {"one": run}, tmp_path / "c.png")
+    assert curves == {"one": [[50, 100], [round(1 / 3, 3), 1.0]]}
+    assert (tmp_path / "c.png").stat().st_size > 0
