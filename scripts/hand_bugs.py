@@ -812,6 +812,14 @@ BUGS: list[tuple] = [
         "            for hi in above[:1]\n",
         ["tests/marl/test_design.py"],
     ),
+    (
+        "relnet eval --best-response's table without its minimum column width (the gains"
+        " spill past short agents' names)",
+        "relnet_marl/best_response.py",
+        "width = max(8, *(len(a) for a in agents))",
+        "width = max(*(len(a) for a in agents))",
+        ["tests/marl/test_best_response.py"],
+    ),
 ]
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import re
 
 import numpy as np
 import pytest
@@ -114,7 +115,14 @@ def test_each_member_of_a_population_is_judged_under_its_own_graph(tmp_path, cap
     trainer = load_trainer(out)
     capsys.readouterr()
     assert main(["eval", str(out), "--best-response"]) == 0
-    rows = capsys.readouterr().out.splitlines()[-2:]
+    header, *rows = capsys.readouterr().out.splitlines()[-3:]
+    assert header.split() == ["seed", "team", "value", *trainer.agents, "equilibrium"]
+    # a table: each number ends where its column's name ends, the verdict starts with its
+    ends = [m.end() for m in re.finditer(r"\S+", header)]
+    for row in rows:
+        cells = list(re.finditer(r"\S+", row))
+        assert [c.end() for c in cells[:4]] == [ends[0], *ends[2:5]]
+        assert cells[4].start() == header.index("equilibrium")
     core = make_core(trainer.config.env)
     for s, (seed, graph) in enumerate([(0, "b"), (3, "c")]):
         c_A = resolve_graph(graph).weights()
