@@ -216,6 +216,10 @@ EXAMPLES = {
             "weights under which the seeds a run left stuck short of the want could move on",
             "relnet design --experiment switch3-f --avoid runs/switch3_f --verify --out runs/f2",
         ),
+        (
+            "weights kept in the wanted order of arrival, the first to cross weighted most",
+            "relnet design --env switch --n-agents 3 --order green,blue,red --ranked --out g3.json",
+        ),
     ],
     "reproduce": [
         ("the experiments of the paper's Tables I and II", "relnet reproduce --list"),
