@@ -140,10 +140,9 @@ def paper_equilibria(reproduction: Path) -> dict[str, dict]:
         if not (run_dir / RunDir.SUMMARY).exists():
             continue
         trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]
-        try:
-            responses = best_response.of_trainers(trainers)
-        except ValueError:  # recurrent or clocked policies: no best responses
-            continue
+        if any(best_response.unsupported(t) for t in trainers):
+            continue  # recurrent or clocked policies: no best responses
+        responses = best_response.of_trainers(trainers)
         final = load_summary(run_dir)["final"]
         hits = at_optimum(
             exp, {a: v["per_seed"] for a, v in final.items()}, optimal_outcomes(exp, cache)
@@ -207,12 +206,6 @@ def verified_markdown(design_dir: Path, paper_results: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-CURVES = {"paper's graph": "{rep}/runs/{id}", "designed": "{design}/{id}/run"}
-"""Where ``--curves`` finds each weighting's run of an experiment: the reproduction's, and
-``relnet design --verify``'s under ``--design-runs`` (``{id}-avoid``, ``{id}-ranked``: the
-variants')."""
-
-
 def share_curves(exp_id: str, runs: dict[str, Path], path: Path) -> dict[str, list]:
     """Per weighting, the share of its seeds whose greedy test meets the want, test by test
     (how fast and how far each graph's seeds reach it), drawn into ``path``."""
@@ -234,8 +227,9 @@ def share_curves(exp_id: str, runs: dict[str, Path], path: Path) -> dict[str, li
             ]
         )
         episodes = metrics[0].test_episodes_T.tolist()
-        curves[label] = [episodes, holds_ST.mean(0).round(3).tolist()]
-        ax.plot(episodes, holds_ST.mean(0), label=f"{label} ({len(metrics)} seeds)")
+        share_T = holds_ST.mean(0)
+        curves[label] = [episodes, share_T.round(3).tolist()]
+        ax.plot(episodes, share_T, label=f"{label} ({len(metrics)} seeds)")
     ax.set_xlabel("training episode")
     ax.set_ylabel("share of seeds at the want")
     ax.set_title(f"{exp_id}: greedy tests at {want}", fontsize=9)
@@ -265,16 +259,14 @@ def main() -> None:
     if args.curves:
         rep, runs_dir = args.curves
         for exp_id in args.ids:
+            # the reproduction's run, and each relnet design --verify --out's under DESIGN_RUNS
             runs = {
-                label: Path(p.format(rep=rep, design=runs_dir, id=exp_id))
-                for label, p in CURVES.items()
+                "paper's graph": rep / "runs" / exp_id,
+                "designed": runs_dir / exp_id / "run",
+                "--avoid": runs_dir / f"{exp_id}-avoid" / "run",
+                "--ranked": runs_dir / f"{exp_id}-ranked" / "run",
             }
-            runs |= {
-                f"--{kind}": runs_dir / f"{exp_id}-{kind}" / "run"
-                for kind in ("avoid", "ranked")
-                if (runs_dir / f"{exp_id}-{kind}").exists()
-            }
-            runs = {k: v for k, v in runs.items() if v.exists()}
+            runs = {label: run for label, run in runs.items() if run.exists()}
             out = args.out / "curves" / f"{exp_id}.png"
             out.parent.mkdir(parents=True, exist_ok=True)
             found = share_curves(exp_id, runs, out)

@@ -386,7 +386,8 @@ def design(
     agents = tuple(model.core.agents)
     A = len(agents)
     policies = policies if policies is not None else Policies(agents, want)
-    if policies.ranked and not policies.ranks:
+    ranks = policies.ranks
+    if policies.ranked and not ranks:
         raise DesignError(f"ranked: {want} ranks no agents (give an order, or exact returns)")
     steps = grid_steps or GRID_STEPS.get(A, 4)
     for c_A in simplex_grid(A, steps):
@@ -402,7 +403,6 @@ def design(
                 f"no weights make {want} optimal (none found on a weight grid of step"
                 f" {A / steps:.2g}): {_nearest(policies)}"
             )
-        ranks = policies.ranks
         c_A, radius = max((_chebyshev(g, bad, ranks) for g in good), key=lambda cr: cr[1])
         if radius <= 1e-9:
             where = " among the weights in its ranking" if ranks else ""
