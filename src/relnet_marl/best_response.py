@@ -39,6 +39,13 @@ TOLERANCE = 1e-6
 rewards)."""
 
 
+class UnsupportedRunError(ValueError):
+    """A run whose policies are not functions of the state, or whose world has no core
+    (its message says which): best responses cannot be computed for it. Apart from other
+    ``ValueError``s so that callers refuse such a run in one line without hiding a
+    solver's error the same way."""
+
+
 @dataclass(frozen=True)
 class Response:
     """One member's greedy joint policy against each agent's best response."""
@@ -89,10 +96,10 @@ def responses(trainer: Trainer) -> list[Response]:
 
 def of_trainers(trainers: Sequence[Trainer]) -> list[Response]:
     """Every seed's ``Response`` over a run's trainers (its parts, when it was split), in
-    their order; ``ValueError`` naming why (``unsupported``) before anything is solved."""
+    their order; ``UnsupportedRunError`` naming why before anything is solved."""
     for trainer in trainers:
         if (why := unsupported(trainer)) is not None:
-            raise ValueError(why)
+            raise UnsupportedRunError(why)
     return [r for trainer in trainers for r in responses(trainer)]
 
 
@@ -198,7 +205,7 @@ class Trap:
 
 def traps(run_dir: Path, misses: Callable[[dict[str, float]], bool]) -> list[Trap]:
     """The members of a finished run whose final greedy outcome ``misses`` and that are at
-    an equilibrium under their own weights; ``ValueError`` naming why, where best
+    an equilibrium under their own weights; ``UnsupportedRunError`` naming why, where best
     responses cannot be computed."""
     summary = RunDir(run_dir).read_summary()
     trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]

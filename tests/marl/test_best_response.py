@@ -10,6 +10,7 @@ import re
 
 import numpy as np
 import pytest
+import torch
 
 from relnet_envs.solver import solve
 from relnet_marl import best_response
@@ -155,6 +156,23 @@ def test_policies_that_are_not_functions_of_the_state_are_refused(
     assert f"--best-response: {why}" in err
 
 
+def test_a_solvers_error_is_not_passed_off_as_a_run_it_cannot_judge(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    """Only ``UnsupportedRunError`` is the run's fault (``--best-response: why``); another
+    error is named as relnet's own."""
+    out = tmp_path / "run"
+    assert main(["train", *TINY, "--episodes", "2", "--seeds", "1", "--out", str(out)]) == 0
+
+    def broken(models, c_A, gamma):
+        raise ValueError("a solver's own error")
+
+    monkeypatch.setattr(best_response, "_solved", broken)
+    capsys.readouterr()
+    assert main(["eval", str(out), "--best-response"]) == 2
+    assert capsys.readouterr().err.splitlines()[-1] == "relnet: error: a solver's own error"
+
+
 @pytest.mark.parametrize("blue_waits", [False, True])
 def test_a_trap_escapes_by_its_best_agents_gain_under_any_weights(blue_waits: bool) -> None:
     """One pair of agent models per agent, solved under other weights: the largest gain
@@ -207,3 +225,65 @@ def test_design_avoid_refuses_what_is_not_a_finished_run_of_its_world(tmp_path, 
         err = capsys.readouterr().err
         assert err.count("\n") == 1
         assert why in err
+
+
+def _rc_bc():
+    """RC-BC: a battery-limited agent, so some states forbid some actions."""
+    return make_core(EnvConfig(name="resource_grid", kwargs={"scenario": "rc_bc"}))
+
+
+def _highest_allowed(obs_BAO: np.ndarray, mask_BAK: np.ndarray) -> np.ndarray:
+    """A policy of the state that reads its mask: each agent's highest allowed action."""
+    assert mask_BAK.dtype == bool
+    assert mask_BAK.shape[:2] == obs_BAO.shape[:2]
+    return mask_BAK.shape[2] - 1 - mask_BAK[:, :, ::-1].argmax(2)
+
+
+def test_greedy_actions_are_the_best_allowed_ones_of_the_members_own_network(tmp_path) -> None:
+    """Each member's argmax over its allowed actions, where the forbidden action is the
+    one its Q values rank first: never a forbidden action, never another member's."""
+    out = tmp_path / "run"
+    args = ["--env", "resource_grid", "--env-arg", "scenario=rc_bc", "--seeds", "0,1"]
+    assert main(["train", *TINY[2:], *args, "--episodes", "3", "--out", str(out)]) == 0
+    trainer = load_trainer(out)
+    core = make_core(trainer.config.env)
+    rng = np.random.default_rng(0)
+    state = core.reset(64)
+    for _ in range(5):
+        state, _ = core.step(state, rng.integers(0, core.n_actions, (64, core.n_agents)))
+    obs_BAO = core.observe(state)
+    x_SABO = torch.from_numpy(obs_BAO).float().transpose(0, 1).expand(2, -1, -1, -1)
+    q_SABK = trainer.learner.net(x_SABO.contiguous()).detach().numpy()
+    for member in (0, 1):
+        q_BAK = q_SABK[member].transpose(1, 0, 2)
+        mask_BAK = np.ones(q_BAK.shape, dtype=bool)
+        np.put_along_axis(mask_BAK, q_BAK.argmax(2)[..., None], False, axis=2)
+        act_BA = best_response.greedy_BA(trainer, member, obs_BAO, mask_BAK)
+        assert np.take_along_axis(mask_BAK, act_BA[..., None], axis=2).all()
+        np.testing.assert_array_equal(act_BA, np.where(mask_BAK, q_BAK, -np.inf).argmax(2))
+    assert (q_SABK[0].argmax(2) != q_SABK[1].argmax(2)).any()  # the members differ
+
+
+@pytest.mark.parametrize("agent", [0, 1])
+def test_an_agents_model_is_every_state_it_reaches_each_with_its_own_transitions(
+    agent: int,
+) -> None:
+    """The greedy model has one transition per state, the best response's one per allowed
+    action of the agent; every transition is the world's own step from its state's key."""
+    core = _rc_bc()
+    best, greedy = best_response.agent_models(core, _highest_allowed, agent)
+    keys_S = best.keys_S
+    assert best.n_states == greedy.n_states == len(set(keys_S.tolist())) == len(keys_S) > 1
+    assert keys_S[0] == core.encode(core.reset(1))[0]
+    assert best.start == greedy.start == 0
+    states = core.decode(keys_S)
+    mask_SAK = core.action_mask(states)
+    assert not mask_SAK.all()  # the battery forbids moves somewhere: masks matter here
+    np.testing.assert_array_equal(np.diff(greedy.seg_start_S), 1)
+    np.testing.assert_array_equal(np.diff(best.seg_start_S), mask_SAK[:, agent].sum(1))
+    act_SA = _highest_allowed(core.observe(states), mask_SAK)
+    nxt, result = core.step(states, act_SA)
+    live_S = ~nxt.done_BA.all(axis=1)
+    np.testing.assert_array_equal(greedy.live_T, live_S)
+    np.testing.assert_array_equal(greedy.reward_TA, result.reward_BA)
+    np.testing.assert_array_equal(keys_S[greedy.next_T][live_S], core.encode(nxt)[live_S])
