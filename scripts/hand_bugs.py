@@ -820,6 +820,137 @@ BUGS: list[tuple] = [
         "width = max(*(len(a) for a in agents))",
         ["tests/marl/test_best_response.py"],
     ),
+    (
+        "an agent's model built from two copies of the start, its transitions counted twice"
+        " (a survivor of best_response.py's mutation run)",
+        "relnet_marl/best_response.py",
+        "frontier = core.encode(core.reset(1))",
+        "frontier = core.encode(core.reset(2))",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "an agent's model numbers its states from 1, the start and its first successor one state",
+        "relnet_marl/best_response.py",
+        "index = {int(frontier[0]): 0}",
+        "index = {int(frontier[0]): 1}",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "the others' policy in an agent's model never told which actions are allowed",
+        "relnet_marl/best_response.py",
+        "act_BA = policy(core.observe(state), mask_BAK)",
+        "act_BA = policy(core.observe(state), None)",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "a greedy action may be a forbidden one: the mask ranks forbidden actions first",
+        "relnet_marl/best_response.py",
+        "q_ABK.transpose(1, 0, 2), -np.inf)",
+        "q_ABK.transpose(1, 0, 2), +np.inf)",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "every member's greedy actions read from the first member's network",
+        "relnet_marl/best_response.py",
+        "x_SABO.contiguous())[member]",
+        "x_SABO.contiguous())[0]",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "relnet eval --best-response names a solver's error as a run it cannot judge",
+        "relnet_marl/cli.py",
+        "        return best_response.of_trainers(trainers)\n"
+        "    except best_response.UnsupportedRunError",
+        "        return best_response.of_trainers(trainers)\n    except ValueError",
+        ["tests/marl/test_best_response.py"],
+    ),
+    (
+        "results.json and results.md list experiments by name, not in the paper's order",
+        "relnet_marl/report.py",
+        "    ordered = [i for i in EXPERIMENTS if i in ids]",
+        "    ordered = sorted(ids)",
+        ["tests/cli/test_report.py"],
+    ),
+    (
+        "reproduce --check lists the seeds that differ as text ('10' before '2')",
+        "relnet_marl/compare.py",
+        "common = sorted(set(a) & set(b), key=int)",
+        "common = sorted(set(a) & set(b))",
+        ["tests/cli/test_compare.py"],
+    ),
+    (
+        "reproduce --check's table lists experiments by name",
+        "relnet_marl/compare.py",
+        "        for i in EXPERIMENTS\n",
+        "        for i in sorted(EXPERIMENTS)\n",
+        ["tests/cli/test_compare.py"],
+    ),
+    (
+        "a split run's merged summary sorts its seeds, away from its per-seed columns",
+        "relnet_marl/run/summary.py",
+        '    merged["seeds"] = [seed for s in summaries for seed in s["seeds"]]',
+        '    merged["seeds"] = sorted(seed for s in summaries for seed in s["seeds"])',
+        ["tests/marl/test_workers.py"],
+    ),
+    (
+        "relnet eval labels its rows with the seeds sorted, the returns in the config's order",
+        "relnet_marl/cli.py",
+        "    seeds = [seed for t in trainers for seed in t.seeds]",
+        "    seeds = sorted(seed for t in trainers for seed in t.seeds)",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
+    (
+        "a sweep's weights listed by agent name, not in the env's order",
+        "relnet_marl/sweep.py",
+        "for agent in agents})",
+        "for agent in sorted(agents)})",
+        ["tests/cli/test_sweep.py"],
+    ),
+    (
+        "a reproduction's timing.json starts afresh at each sitting, the earlier sittings and"
+        " jobs dropped",
+        "relnet_marl/reproduce.py",
+        "        self.data = json.loads(self.path.read_text()) if self.path.exists() else {}",
+        "        self.data = {}",
+        ["tests/cli/test_reproduce.py"],
+    ),
+    (
+        "relnet eval plays a merged population's members on their member ids' streams, not"
+        " the seeds' they draw",
+        "relnet_marl/trainer.py",
+        "        rngs = streams(self.stream_seeds, EVAL)",
+        "        rngs = streams(self.seeds, EVAL)",
+        ["tests/marl/test_seed_graphs.py"],
+    ),
+    (
+        "relnet sweep and design read an explicit --gamma 0 as unset",
+        "relnet_marl/cli.py",
+        "    gamma = resolve_config(config).learner.gamma if args.gamma is None else args.gamma",
+        "    gamma = args.gamma or resolve_config(config).learner.gamma",
+        ["tests/cli/test_sweep.py"],
+    ),
+    (
+        "with several freezes, epsilon anneals again from the first, not the latest",
+        "relnet_marl/schedule.py",
+        "episode -= max((at for",
+        "episode -= min((at for",
+        ["tests/marl/test_schedule.py"],
+    ),
+    (
+        "a trained sweep's point counts none of its failed seeds",
+        "relnet_marl/sweep.py",
+        "    failed = sum(all(v is None for v in row) for row in per_seed_SA)",
+        "    failed = 0",
+        ["tests/cli/test_sweep.py"],
+    ),
+    (
+        "a config's stray seeds named as text ('10' before '9')",
+        "relnet_marl/config.py",
+        "    return sorted(stray, key=lambda k: (not k.isdigit(), int(k) if k.isdigit() else 0,"
+        " k))",
+        "    return sorted(stray)",
+        ["tests/marl/test_merge.py"],
+    ),
 ]
 
 

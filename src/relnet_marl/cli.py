@@ -713,7 +713,7 @@ def _best_responses(trainers: list) -> list:
 
     try:
         return best_response.of_trainers(trainers)
-    except ValueError as exc:
+    except best_response.UnsupportedRunError as exc:
         raise UsageError(f"--best-response: {exc}") from None
 
 
@@ -879,7 +879,7 @@ def _away_from(run_dir: Path, model: JointModel, result: Design, policies: Polic
         raise UsageError(f"--avoid {run_dir}: a run of another world than the design's")
     try:
         traps = best_response.traps(run_dir, lambda o: not policies.want.holds(o))
-    except ValueError as exc:
+    except best_response.UnsupportedRunError as exc:
         raise UsageError(f"--avoid {run_dir}: {exc}") from None
     seeds = f"{len(traps)} seed{'s' if len(traps) != 1 else ''}"
     print(f"--avoid: {seeds} of {run_dir} stuck short of the want", file=sys.stderr)
@@ -896,7 +896,7 @@ def _equilibria(run_dir: Path) -> dict:
     trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]
     try:
         found = best_response.of_trainers(trainers)
-    except ValueError as exc:
+    except best_response.UnsupportedRunError as exc:
         print(f"relnet: note: no best responses: {exc}", file=sys.stderr)
         return {}
     return {"equilibrium_per_seed": [r.equilibrium for r in found]}

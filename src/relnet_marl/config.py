@@ -17,7 +17,7 @@ import re
 import textwrap
 import types
 import typing
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -411,6 +411,12 @@ def validate(config: TrainConfig) -> None:
             raise ConfigError(message)
 
 
+def _not_seeds(keys: Iterable[str], seeds: Iterable[int]) -> list[str]:
+    """The keys that name no seed of ``seeds``, numbers in their order (9 before 10)."""
+    stray = set(keys) - {str(s) for s in seeds}
+    return sorted(stray, key=lambda k: (not k.isdigit(), int(k) if k.isdigit() else 0, k))
+
+
 def _run_checks(config: TrainConfig) -> list[tuple[bool, str]]:
     run, rep = config.run, config.replay
     return [
@@ -435,11 +441,11 @@ def _run_checks(config: TrainConfig) -> list[tuple[bool, str]]:
             "replay.capacity and replay.batch_size must be positive",
         ),
         (
-            not (stray := sorted(set(config.reward.seed_graphs) - {str(s) for s in run.seeds})),
+            not (stray := _not_seeds(config.reward.seed_graphs, run.seeds)),
             f"reward.seed_graphs names seeds not in run.seeds: {', '.join(stray)}",
         ),
         (
-            not (lost := sorted(set(run.stream_seeds) - {str(s) for s in run.seeds})),
+            not (lost := _not_seeds(run.stream_seeds, run.seeds)),
             f"run.stream_seeds names seeds not in run.seeds: {', '.join(lost)}",
         ),
         (

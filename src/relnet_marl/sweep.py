@@ -29,6 +29,7 @@ import copy
 import csv
 import io
 import itertools
+import math
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -43,7 +44,8 @@ from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.graphs import graph_with_weights
 from relnet_marl.merge import member_seeds
 from relnet_marl.run.directory import json_bytes, write_atomic
-from relnet_marl.stats import is_one_of, mean_ci95
+from relnet_marl.run.summary import final_stats
+from relnet_marl.stats import is_one_of
 
 MAX_AXES = 2
 MAX_POINTS = 100_000
@@ -166,14 +168,12 @@ def unsolved(agents: Sequence[str], points: Sequence[Mapping[str, float]], gamma
 def final_returns(
     summary: Mapping[str, Any], agents: Sequence[str], seeds: Sequence[int]
 ) -> dict[str, Any]:
-    """These seeds' final greedy returns per agent: mean, 95% CI and the seeds' own."""
+    """These seeds' final greedy returns per agent: mean, 95% CI and the seeds' own, over
+    the seeds that did not fail (a failed seed's returns are None, as in its summary)."""
     rows = [summary["seeds"].index(seed) for seed in seeds]
-    returns = {}
-    for agent in agents:
-        values = [summary["final"][agent]["per_seed"][i] for i in rows]
-        mean, ci95 = mean_ci95(values)
-        returns[agent] = {"mean": round(mean, 6), "ci95": round(ci95, 6), "per_seed": values}
-    return {"seeds": len(rows), "returns": returns}
+    per_seed_SA = [[summary["final"][a]["per_seed"][i] for a in agents] for i in rows]
+    failed = sum(all(v is None for v in row) for row in per_seed_SA)
+    return {"seeds": len(rows), "failed": failed, "returns": final_stats(per_seed_SA, agents)}
 
 
 def at_optimum(
@@ -255,6 +255,11 @@ def _solved(result: Mapping[str, Any]) -> bool:
     return result.get("solved", True)
 
 
+def _g(value: float | None) -> str:
+    """A CSV cell: the number, or empty where every seed of a point failed."""
+    return "" if value is None else f"{value:.6g}"
+
+
 def _unsolved_csv_bytes(result: Mapping[str, Any]) -> bytes:
     agents = result["agents"]
     out = io.StringIO()
@@ -265,7 +270,7 @@ def _unsolved_csv_bytes(result: Mapping[str, Any]) -> bytes:
         t = row["trained"]
         cells = [f"{row['weights'][a]:g}" for a in agents] + [t["seeds"]]
         for a in agents:
-            cells += [f"{t['returns'][a]['mean']:.6g}", f"{t['returns'][a]['ci95']:.6g}"]
+            cells += [_g(t["returns"][a]["mean"]), _g(t["returns"][a]["ci95"])]
         w.writerow(cells)
     return out.getvalue().encode()
 
@@ -312,6 +317,11 @@ def _point_text(ax: Any, row: Mapping[str, Any], axes: Sequence[Axis], text: str
     )
 
 
+def _nan(value: float | None) -> float:
+    """A plotted number: NaN (not drawn) where every seed of a point failed."""
+    return math.nan if value is None else value
+
+
 def _unsolved_figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path) -> None:
     """Trained returns over the swept weights: per agent along one axis (95% CI bars), the
     team's (the agents' returns summed) as a map over two."""
@@ -321,13 +331,13 @@ def _unsolved_figure(result: Mapping[str, Any], axes: Sequence[Axis], path: Path
     if len(axes) == 1:
         x = [row["weights"][axes[0].agent] for row in rows]
         for agent in agents:
-            means = [row["trained"]["returns"][agent]["mean"] for row in rows]
-            cis = [row["trained"]["returns"][agent]["ci95"] for row in rows]
+            means = [_nan(row["trained"]["returns"][agent]["mean"]) for row in rows]
+            cis = [_nan(row["trained"]["returns"][agent]["ci95"]) for row in rows]
             ax.errorbar(x, means, yerr=cis, marker=".", capsize=3, label=agent)
         ax.set_ylabel("final greedy return (mean, 95% CI)")
         ax.legend(fontsize=8)
     else:
-        team = [sum(row["trained"]["returns"][a]["mean"] for a in agents) for row in rows]
+        team = [sum(_nan(row["trained"]["returns"][a]["mean"]) for a in agents) for row in rows]
         grid = np.array(team).reshape(len(axes[0].values), len(axes[1].values))
         image = ax.imshow(grid, origin="lower", aspect="auto", extent=_extent(axes))
         fig.colorbar(image, ax=ax, label="team's final greedy return (agents summed)")
@@ -417,11 +427,15 @@ def summary_lines(result: Mapping[str, Any]) -> list[str]:
         lines = [f"{len(rows)} points trained (no exact solver for this env): final returns"]
         for row in rows:
             weights = " ".join(f"{a}={c:g}" for a, c in row["weights"].items())
-            returns = row["trained"]["returns"]
+            returns, failed = row["trained"]["returns"], row["trained"]["failed"]
             text = ", ".join(
-                f"{a} {returns[a]['mean']:.3g} ±{returns[a]['ci95']:.2g}" for a in agents
+                f"{a} failed"
+                if returns[a]["mean"] is None
+                else f"{a} {returns[a]['mean']:.3g} ±{returns[a]['ci95']:.2g}"
+                for a in agents
             )
-            lines.append(f"  {weights}: {text}")
+            note = f" ({failed} of {row['trained']['seeds']} seeds failed)" if failed else ""
+            lines.append(f"  {weights}: {text}{note}")
         return lines
     counts = np.bincount([row["region"] for row in result["points"]])
     lines = [

@@ -123,3 +123,21 @@ def test_the_command_exits_1_on_a_difference_and_2_on_nothing_to_compare(
     assert "no finished experiment in common" in err
     assert err.count("\n") == 1
     assert [c.id for c in check(tmp_path / "b", tmp_path / "a")] == ["rc-c"]
+
+
+def test_check_lists_experiments_in_the_papers_order_and_seeds_as_numbers(tmp_path: Path) -> None:
+    """Two experiments whose names sort the other way (drc_rm-c before rc-c), twelve seeds
+    of which 2 and 10 differ (as text, '10' before '2')."""
+    twelve = {str(s): f"seed {s}\n".encode() for s in range(12)}
+    for root in ("a", "b"):
+        for exp_id in ("drc_rm-c", "rc-c"):
+            run = tmp_path / root / "runs" / exp_id
+            run.mkdir(parents=True)
+            summary = json.loads((COMMITTED.parent / exp_id / "summary.json").read_text())
+            (run / "summary.json").write_text(json.dumps(summary | {"numerics": PORTABLE}))
+            for seed, data in twelve.items():
+                differs = root == "b" and exp_id == "rc-c" and seed in ("2", "10")
+                (run / f"metrics_seed{seed}.csv").write_bytes(b"other\n" if differs else data)
+    checks = check(tmp_path / "b", tmp_path / "a")
+    assert [(c.id, c.verdict) for c in checks] == [("rc-c", "DIFFERS"), ("drc_rm-c", "same bytes")]
+    assert checks[0].detail == "metrics of seeds ['2', '10'] differ under the same numerics"

@@ -74,6 +74,15 @@ def report(tmp_path_factory) -> Path:
     return out
 
 
+def test_results_list_experiments_in_the_papers_order(report: Path) -> None:
+    """rc_bc-vdn before rc_bc-b, as the paper's tables list them (their names sort the
+    other way)."""
+    payload = json.loads((report / "results.json").read_text())
+    assert [r["id"] for r in payload["experiments"]] == ["rc_bc-vdn", "rc_bc-b"]
+    rows = [r for r in (report / "results.md").read_text().splitlines() if r.startswith("| RC-BC")]
+    assert [r.split(" | ")[1] for r in rows] == ["(a) = VDN", "(b)"]
+
+
 def _csv_tests(path: Path) -> tuple[list[int], dict[str, list[float]]]:
     with open(path, newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["test_red"] != ""]

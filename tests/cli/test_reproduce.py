@@ -153,7 +153,7 @@ def test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count(tmp_pa
     """A job resumed from episode 12 and finished at 20 counts all 20 episodes' cost (its
     checkpoint carried the first sitting's); a finished job of an older relnet, opened
     again, counts nothing from its checkpoint on, so its count stays; a stale job trained
-    anew replaces its old count."""
+    anew replaces its old count; the next sitting keeps them all."""
     from relnet_marl.reproduce import Timing
     from relnet_marl.workers import Trained
 
@@ -167,6 +167,17 @@ def test_timing_counts_a_jobs_whole_cost_and_keeps_an_older_relnets_count(tmp_pa
     assert jobs["old"] == {"episodes": 40, "wall_s": 9.0, "cpu_s": 8.0}
     assert jobs["new"] == {"episodes": 20, "wall_s": 5.0, "cpu_s": 4.0}
     assert jobs["rerun"] == {"episodes": 200, "wall_s": 8.0, "cpu_s": 7.0}
+    # a later sitting in the same directory keeps the jobs and the sittings before it
+    timing.finish()
+    Timing(tmp_path, "ray", 4)
+    data = json.loads((tmp_path / "timing.json").read_text())
+    assert data["jobs"] == jobs
+    assert [(s["backend"], s["jobs"]) for s in data["sittings"]] == [
+        ("local", ["old", "new", "rerun"]),
+        ("ray", []),
+    ]
+    assert data["sittings"][0]["wall_s"] >= 0
+    assert data["sittings"][1]["wall_s"] is None  # under way, or interrupted
 
 
 def test_finished_runs_are_kept(local_run: Path) -> None:

@@ -54,10 +54,26 @@ def test_the_command_writes_the_table_and_the_figure(tmp_path, capsys) -> None:
     assert printed.startswith("8 points, 2 region(s)")
     data = json.loads((out / "sweep.json").read_text())
     assert [p["weights"]["blue"] for p in data["points"]] == [2.0] * 8  # from graph (b)
+    assert {tuple(p["weights"]) for p in data["points"]} == {("red", "blue")}  # env's order
     rows = list(csv.DictReader((out / "sweep.csv").open()))
     assert len(rows) == 8
     assert {r["region"] for r in rows} == {"0", "1"}
     assert (out / "sweep.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("gamma", [0.0, 0.5])
+def test_an_explicit_gamma_is_the_one_solved_with_zero_too(tmp_path, gamma: float) -> None:
+    """``--gamma 0`` is a discount like any other, not "unset": every point's team value
+    is the solver's at that gamma."""
+    out = tmp_path / "sweep"
+    argv = ["sweep", "--env", "switch", "--n-agents", "2", "--weight", "red=0.5:2:3"]
+    assert main([*argv, "--gamma", str(gamma), "--out", str(out)]) == 0
+    data = json.loads((out / "sweep.json").read_text())
+    assert data["gamma"] == gamma
+    core = SwitchEnv(n_agents=2, full_observable=True).core
+    for point in data["points"]:
+        weights = [point["weights"][a] for a in ("red", "blue")]
+        assert point["team_value"] == pytest.approx(solve(core, weights, gamma=gamma).team_value)
 
 
 @pytest.mark.parametrize(
@@ -225,3 +241,30 @@ def test_an_env_without_a_core_is_swept_by_training_alone(tmp_path, capsys) -> N
     assert (out / "sweep.png").stat().st_size > 0
     assert main([*argv, "--train-every", "2"]) == 2
     assert "--train-every thins a solver map's trained points" in capsys.readouterr().err
+
+
+def test_failed_seeds_of_a_trained_sweep_are_left_out_not_a_crash(tmp_path) -> None:
+    """A point with one failed seed of two is the other's return; one whose seeds all
+    failed has none, and the table, the figure and the printed lines say so."""
+    axes, points = sweep.weight_grid(("a", "b"), {}, ["a=0:1:2"])
+    per_seed = {"a": [1.0, None, None, None], "b": [2.0, None, None, None]}
+    summary = {"seeds": [0, 1, 2, 3], "final": {a: {"per_seed": v} for a, v in per_seed.items()}}
+    result = sweep.unsolved(("a", "b"), points, 0.99)
+    for row, seeds in zip(result["points"], ([0, 1], [2, 3]), strict=True):
+        row["trained"] = sweep.final_returns(summary, ("a", "b"), seeds) | {"seed_ids": seeds}
+    first, second = (row["trained"] for row in result["points"])
+    assert (first["failed"], first["returns"]["b"]["mean"], first["returns"]["b"]["ci95"]) == (
+        1,
+        2.0,
+        0.0,
+    )
+    assert (second["failed"], second["returns"]["a"]["mean"]) == (2, None)
+    sweep.write(tmp_path, result, axes)
+    rows = list(csv.DictReader((tmp_path / "sweep.csv").open()))
+    assert [(r["return_a"], r["return_b"]) for r in rows] == [("1", "2"), ("", "")]
+    assert (tmp_path / "sweep.png").stat().st_size > 0
+    lines = sweep.summary_lines(result)
+    assert lines[1:] == [
+        "  a=0 b=1: a 1 ±0, b 2 ±0 (1 of 2 seeds failed)",
+        "  a=1 b=1: a failed, b failed (2 of 2 seeds failed)",
+    ]

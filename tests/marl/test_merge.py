@@ -133,6 +133,10 @@ def test_stream_seeds_must_name_members_and_seeds() -> None:
     config.set("run.stream_seeds", {"1": -2})
     with pytest.raises(ConfigError, match="every value must be a seed"):
         validate(config)
+    # several named, as numbers in their order (9 before 10), then any other name
+    config.set("run.stream_seeds", {"10": 0, "x": 0, "9": 1})
+    with pytest.raises(ConfigError, match=r"not in run\.seeds: 9, 10, x$"):
+        validate(config)
 
 
 def test_a_member_that_fails_fails_its_own_run_alone(tmp_path: Path) -> None:

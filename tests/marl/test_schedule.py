@@ -153,3 +153,19 @@ def test_epsilon_anneals_again_from_each_freeze_with_restart_at_freeze() -> None
     eps = [trainer.schedule.epsilon(e) for e in range(10)]
     ramp = [1.0, 0.7625, 0.525, 0.2875]
     assert eps == pytest.approx([*ramp, *ramp, 0.05, 0.05])
+
+
+def test_epsilon_anneals_again_from_the_latest_of_several_freezes() -> None:
+    """Freezes after episodes 2 and 5: the ramp starts over after each, the second from
+    episode 5, not from the first freeze."""
+    config = _config(
+        **{
+            "exploration.anneal_fraction": 0.4,
+            "exploration.restart_at_freeze": True,
+            "run.freeze": "blue@2,red@5",
+        }
+    )
+    schedule = Trainer(config).schedule
+    eps = [schedule.epsilon(e) for e in range(10)]
+    ramp = [1.0, 0.7625, 0.525, 0.2875]
+    assert eps == pytest.approx([*ramp[:2], *ramp[:3], *ramp, 0.05])

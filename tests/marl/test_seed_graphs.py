@@ -131,3 +131,39 @@ def test_a_seed_graph_that_is_no_graph_is_refused_by_name() -> None:
     config.reward.seed_graphs = {"1": 5}
     with pytest.raises(ConfigError, match=r"reward\.seed_graphs\.1: expected a graph name"):
         resolve_config(config)
+
+
+ODD = ["--env", "tests.odd_env:OddEnv", "--episodes", "4", "--no-progress"]
+ODD += [
+    "--set",
+    "network.hidden=8",
+    "--set",
+    "learner.grad_steps=2",
+    "--set",
+    "replay.batch_size=4",
+]
+
+
+def _eval_rows(run: Path, capsys) -> list[list[str]]:
+    capsys.readouterr()
+    assert main(["eval", str(run), "--episodes", "2"]) == 0
+    return [line.split() for line in capsys.readouterr().out.splitlines()[1:-2]]
+
+
+def test_eval_plays_each_member_on_its_own_streams_labelled_in_the_configs_order(
+    tmp_path: Path, capsys
+) -> None:
+    """A member drawing seed 3's streams (seeds 13, 2 out of order, over two workers) is
+    evaluated as seed 3 alone is, in an env whose resets depend on their seeds, and each
+    row carries its own seed's label."""
+    config = tmp_path / "streams.json"
+    config.write_text(json.dumps({"run": {"stream_seeds": {"13": 3}}}))
+    merged, alone = tmp_path / "merged", tmp_path / "alone"
+    args = ["--seeds", "13,2", "--config", str(config), "--workers", "2", "--out", str(merged)]
+    assert main(["train", *ODD, *args]) == 0
+    assert main(["train", *ODD, "--seeds", "3,2", "--workers", "1", "--out", str(alone)]) == 0
+    rows, rows_alone = _eval_rows(merged, capsys), _eval_rows(alone, capsys)
+    assert [r[0] for r in rows] == ["13", "2"]
+    assert rows[0][1:] == rows_alone[0][1:]
+    assert rows[1] == rows_alone[1]
+    assert rows[0][1:] != rows[1][1:]  # the seeds' episodes differ: the labels are tested

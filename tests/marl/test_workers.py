@@ -206,6 +206,7 @@ def test_splits_and_merges_keep_the_configs_order_and_zeros() -> None:
     b = {"seeds": [3, 2], "env_steps": [None, 9], "failed": {"2": "nan"}}
     b["final"] = {"red": {"per_seed": [3.0, None]}}
     merged = summary.merge([a, b])
+    assert merged["seeds"] == [10, 11, 3, 2]
     assert merged["env_steps"] == [7, 0, None, 9]  # the seeds' order, a zero kept
     assert list(merged["failed"]) == ["2", "10"]
     assert merged["final"]["red"]["mean"] == 1.5

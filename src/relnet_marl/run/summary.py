@@ -20,7 +20,9 @@ from relnet_marl.graphs import RelationalGraph
 from relnet_marl.stats import mean_ci95
 
 
-def _final(per_seed_SA: Sequence[Sequence[float | None]], agents: Sequence[str]) -> dict:
+def final_stats(per_seed_SA: Sequence[Sequence[float | None]], agents: Sequence[str]) -> dict:
+    """Per agent: the mean and 95% CI of the seeds that did not fail (None: every one
+    failed) and every seed's value (None for a failed seed)."""
     final = {}
     for i, agent in enumerate(agents):
         per_seed = [None if row[i] is None else round(float(row[i]), 6) for row in per_seed_SA]
@@ -65,7 +67,7 @@ def summarise(
         "episodes": episodes,
         "env_steps": [None if n is None else int(n) for n in env_steps_S],
         "test_episodes": config.run.test_episodes,
-        "final": _final(rows, agents),
+        "final": final_stats(rows, agents),
         "failed": _failed(failed),
         "numerics": numerics.record(config.run.numerics),
     }
@@ -97,5 +99,5 @@ def merge(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     merged["failed"] = _failed({k: v for s in summaries for k, v in s["failed"].items()})
     agents = list(summaries[0]["final"])
     columns = [[v for s in summaries for v in s["final"][a]["per_seed"]] for a in agents]
-    merged["final"] = _final(list(zip(*columns, strict=True)), agents)
+    merged["final"] = final_stats(list(zip(*columns, strict=True)), agents)
     return merged
