@@ -163,6 +163,13 @@ class Collector:
                 live_SA = live_SA & ~terminated_SA & ~truncated_SA
                 h_SA1H = self.net.forget(h_SA1H, live_SA)
                 t += 1
+        # Past step t the buffers held an earlier episode's steps (often a greedy test's):
+        # cleared, so that what is stored, and checkpointed, is this episode alone, as in a
+        # trainer restored from a checkpoint, whose buffers start at zero.
+        for buffer in (obs, mask, alive, gstate):
+            buffer[:, t + 1 :] = 0
+        for buffer in (action, reward, next_alive):
+            buffer[:, t:] = 0
         length_S = torch.from_numpy(alive[:, :t].any(axis=2).sum(axis=1))
         return returns_SA, length_S
 

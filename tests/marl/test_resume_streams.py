@@ -194,3 +194,48 @@ def test_the_run_really_uses_every_stream_and_schedule() -> None:
     tests = [r.test_SA for r in log.records if r.test_SA is not None]
     assert len(tests) == 4  # after episodes 3, 6, 9 and 12 (the last)
     assert not np.array_equal(tests[0][0], tests[0][1])  # seeds differ (reset seeds)
+
+
+def _gru_config() -> TrainConfig:
+    """A GRU on ResourceGrid, whose episodes end on different steps: seed 1's first three
+    take 4, 20 and 7, so the third's buffers held the second's steps past its end (one
+    seed: a population's episodes run until its last copy ends)."""
+    config = TrainConfig()
+    for key, value in {
+        "env.name": "resource_grid",
+        "network.kind": "gru",
+        "network.hidden": "8,8",
+        "run.seeds": "1",
+        "run.episodes": 8,
+        "run.checkpoint_every": 2,
+        "run.test_every": 3,
+        "run.tensorboard": False,
+        "learner.grad_steps": 1,
+        "replay.batch_size": 2,
+        "exploration.eps_end": 0.3,
+    }.items():
+        config.set(key, value)
+    return config
+
+
+@pytest.mark.parametrize("kill", [2, 5])
+def test_a_restored_gru_trainer_checkpoints_the_originals_replay(kill: int) -> None:
+    """Episode replay keeps whole buffers: a restored trainer's (zeros past the end) and
+    the original's (an earlier episode's steps there, had they not been cleared) must
+    store the same bytes, or every later checkpoint differs."""
+    reference = MemoryLog(Trainer(_gru_config()))
+    reference.trainer.train(reference)
+    lengths = reference.checkpoints[8]["replay"]["length_SC"]
+    assert len(set(lengths.flatten().tolist())) > 1  # episodes of different lengths
+    original = Trainer(_gru_config())
+    stopped = MemoryLog(original, stop_after=kill)
+    with pytest.raises(StopError):
+        original.train(stopped)
+    restored = Trainer(_gru_config())
+    restored.load_state_dict(stopped.state_at_stop)
+    rest = MemoryLog(restored)
+    restored.train(rest)
+    checkpoints = {**stopped.checkpoints, **rest.checkpoints}
+    assert checkpoints.keys() == reference.checkpoints.keys()
+    for episode, state in checkpoints.items():
+        assert _equal(state, reference.checkpoints[episode]), episode

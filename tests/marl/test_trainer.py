@@ -340,22 +340,26 @@ def _scalars(run_dir) -> dict[str, list[tuple[int, float]]]:
     }
 
 
-def test_a_resumed_run_logs_each_episode_to_tensorboard_once(tmp_path, monkeypatch) -> None:
+@pytest.mark.parametrize(("checkpoint_every", "stop_at"), [(4, 6), (8, 3)])
+def test_a_resumed_run_logs_each_episode_to_tensorboard_once(
+    tmp_path, monkeypatch, checkpoint_every: int, stop_at: int
+) -> None:
     """Stopped after episode 6, resumed from the checkpoint after 4: every tag holds each
     episode once, with the uninterrupted run's values (the events after the checkpoint are
-    dropped, the checkpoint's own kept)."""
+    dropped, the checkpoint's own kept). Stopped after 3, before any checkpoint: the run
+    starts over, its first sitting's events gone with it."""
     pytest.importorskip("tensorboard")
-    config = _config(run__checkpoint_every=4)
+    config = _config(run__checkpoint_every=checkpoint_every)
     new_run(Trainer(config), tmp_path / "reference").train()
     trainer = Trainer(config)
     original = trainer.train_episode
 
-    def stop_after_six():
-        if trainer.episode == 6:
+    def stop():
+        if trainer.episode == stop_at:
             raise KeyboardInterrupt
         return original()
 
-    monkeypatch.setattr(trainer, "train_episode", stop_after_six)
+    monkeypatch.setattr(trainer, "train_episode", stop)
     with pytest.raises(KeyboardInterrupt):
         new_run(trainer, tmp_path / "resumed").train()
     open_or_resume(config, tmp_path / "resumed").train()

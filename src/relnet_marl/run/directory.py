@@ -6,6 +6,7 @@ import io
 import json
 import os
 import pickle
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -45,11 +46,12 @@ class RunDir:
     """One run directory (see ``relnet_marl.run``): where each file is, how it is read
     and written, and whether it holds a given run."""
 
-    CONFIG, GRAPH, SUMMARY, CHECKPOINT = (
+    CONFIG, GRAPH, SUMMARY, CHECKPOINT, TENSORBOARD = (
         "config.json",
         "graph.json",
         "summary.json",
         "checkpoint.pt",
+        "tensorboard",
     )
 
     def __init__(self, path: str | Path) -> None:
@@ -206,6 +208,8 @@ class RunDir:
             path.unlink()
         for name in (self.CONFIG, self.GRAPH, self.SUMMARY):
             (self.path / name).unlink(missing_ok=True)
+        # its events too: a writer starting over appends to them (no checkpoint to purge to)
+        shutil.rmtree(self.path / self.TENSORBOARD, ignore_errors=True)
 
     def gather_parts(self) -> list[RunDir]:
         """A split run's top level from its groups (their metrics and the graph); the

@@ -46,7 +46,7 @@ class RunLogger:
             # purge_step: a resumed run drops the events logged after its checkpoint, from
             # step episode + 1 on (step N is episode N's: the checkpoint's own stays).
             purge = episode + 1 if resume_at is not None else None
-            self._tb = SummaryWriter(str(run_dir / "tensorboard"), purge_step=purge)
+            self._tb = SummaryWriter(str(run_dir / run_dir.TENSORBOARD), purge_step=purge)
 
     def episode(self, record: EpisodeRecord) -> None:
         """The episode's metrics row of every seed (and its means in TensorBoard)."""
