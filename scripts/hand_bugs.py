@@ -417,8 +417,8 @@ BUGS: list[tuple] = [
     (
         "a sweep's --set overrides never reach its trained runs",
         "relnet_marl/cli.py",
-        "    _apply_sets(config, args.set)\n    gamma =",
-        "    gamma =",
+        "    _apply_sets(config, args.set)\n    resolved =",
+        "    resolved =",
         [
             "tests/cli/test_sweep.py::test_train_every_trains_a_coarser_grid_under_the_full_solver_map"
         ],
@@ -925,8 +925,8 @@ BUGS: list[tuple] = [
     (
         "relnet sweep and design read an explicit --gamma 0 as unset",
         "relnet_marl/cli.py",
-        "    gamma = resolve_config(config).learner.gamma if args.gamma is None else args.gamma",
-        "    gamma = args.gamma or resolve_config(config).learner.gamma",
+        "    gamma = resolved.learner.gamma if args.gamma is None else args.gamma",
+        "    gamma = args.gamma or resolved.learner.gamma",
         ["tests/cli/test_sweep.py"],
     ),
     (
@@ -950,6 +950,79 @@ BUGS: list[tuple] = [
         " k))",
         "    return sorted(stray)",
         ["tests/marl/test_merge.py"],
+    ),
+    (
+        "a run restarted from nothing",
+        "relnet_marl/run/directory.py",
+        "        shutil.rmtree(self.path / self.TENSORBOARD, ignore_errors=True)\n",
+        "",
+        ["tests/marl/test_trainer.py"],
+    ),
+    (
+        "a rollout leaves the step after its end holding an earlier episode's actions and "
+        "rewards, which episode replay stores, so a resumed GRU run's checkpoints differ from "
+        "an uninterrupted run's",
+        "relnet_marl/rollout.py",
+        "            buffer[:, t:] = 0",
+        "            buffer[:, t + 1 :] = 0",
+        ["tests/marl/test_resume_streams.py"],
+    ),
+    (
+        "an empty list given as text",
+        "relnet_marl/config.py",
+        '        items = (value.split(",") if value.strip() else []) if text else value',
+        '        items = value.split(",") if text else value',
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "learner.reward_center without learner.reward_scale keeps no statistics: centring "
+        "silently off",
+        "relnet_marl/learner.py",
+        "        if not (config.reward_scale or config.reward_center):",
+        "        if not config.reward_scale:",
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "the network's defaults put above an unregistered env's measured settings",
+        "relnet_marl/envs.py",
+        "    for key, value in {**UNSET_FALLBACKS, **network, **measured}.items():",
+        "    for key, value in {**UNSET_FALLBACKS, **measured, **network}.items():",
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "an explicit replay.batch_size ignored: replay picks drawn 32 at a time",
+        "relnet_marl/trainer.py",
+        "        G, N = self.config.learner.grad_steps, self.config.replay.batch_size",
+        "        G, N = self.config.learner.grad_steps, 32",
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "an explicit mixer.hypernet_dim ignored: QMIX's hyper-networks as wide as its embedding",
+        "relnet_marl/mixers.py",
+        "self.n_agents, self.embed, self.hyper = spec.n_agents, cfg.embed_dim, cfg.hypernet_dim",
+        "self.n_agents, self.embed, self.hyper = spec.n_agents, cfg.embed_dim, cfg.embed_dim",
+        ["tests/marl/test_config.py"],
+    ),
+    (
+        "the still-rising warning needs eleven greedy tests, not the ten its docstring says",
+        "relnet_marl/stats.py",
+        "    if n_tests < 10:",
+        "    if n_tests <= 10:",
+        ["tests/marl/test_stats.py"],
+    ),
+    (
+        "the still-rising warning needs more than three seeds of four rising",
+        "relnet_marl/stats.py",
+        "    if not big or 4 * sum(g > 0 for g in gains) < 3 * len(gains):",
+        "    if not big or 4 * sum(g > 0 for g in gains) <= 3 * len(gains):",
+        ["tests/marl/test_stats.py"],
+    ),
+    (
+        "relnet sweep --train and design --verify start training a config the checks refuse",
+        "relnet_marl/cli.py",
+        "    validate(resolved)  # before any training: one line, nothing written",
+        "    pass",
+        ["tests/cli/test_sweep.py"],
     ),
 ]
 

@@ -29,6 +29,7 @@ from relnet_marl.config import (
     first_line,
     load_config_file,
     plain_text,
+    validate,
 )
 from relnet_marl.graphs import GRAPHS, RelationalGraph, resolve_graph
 
@@ -940,9 +941,12 @@ def _checked_world(args: argparse.Namespace, flag: str) -> tuple[TrainConfig, fl
         config = TrainConfig()
         config.env = _env_config(args)
         config.run.seeds = seeds
-    config.run.episodes = args.episodes or config.run.episodes
+    if args.episodes is not None:  # 0 too: refused by the config's checks, not ignored
+        config.run.episodes = args.episodes
     _apply_sets(config, args.set)
-    gamma = resolve_config(config).learner.gamma if args.gamma is None else args.gamma
+    resolved = resolve_config(config)
+    validate(resolved)  # before any training: one line, nothing written
+    gamma = resolved.learner.gamma if args.gamma is None else args.gamma
     return config, gamma
 
 

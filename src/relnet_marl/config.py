@@ -375,7 +375,8 @@ def _coerce(kind: Any, value: object, key: str) -> Any:
         (inner,) = [a for a in args if a is not type(None)]
         return _coerce(inner, value, key)
     if origin is tuple:
-        items = value.split(",") if isinstance(value, str) else value
+        text = isinstance(value, str)  # "" is the empty list (``--set run.freeze=`` clears it)
+        items = (value.split(",") if value.strip() else []) if text else value
         if not isinstance(items, list | tuple):
             raise ConfigError(f"{key}: expected a comma-separated list, got {value!r}")
         return tuple(_coerce(args[0], v.strip() if isinstance(v, str) else v, key) for v in items)

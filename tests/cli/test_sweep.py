@@ -268,3 +268,20 @@ def test_failed_seeds_of_a_trained_sweep_are_left_out_not_a_crash(tmp_path) -> N
         "  a=0 b=1: a 1 ±0, b 2 ±0 (1 of 2 seeds failed)",
         "  a=1 b=1: a failed, b failed (2 of 2 seeds failed)",
     ]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["sweep", "--env", "switch", "--n-agents", "2", "--weight", "red=0.5:2:2", "--train"],
+        ["design", "--env", "switch", "--n-agents", "2", "--order", "red,blue", "--verify"],
+    ],
+    ids=["sweep", "design"],
+)
+def test_an_explicit_zero_budget_is_refused_before_anything_trains(tmp_path, capsys, argv) -> None:
+    """``--episodes 0`` is a budget like any other, so it is refused (as by ``relnet
+    train``), in one line, with nothing written; not read as unset (the preset's)."""
+    out = tmp_path / "out"
+    assert main([*argv, "--episodes", "0", "--out", str(out)]) == 2
+    assert capsys.readouterr().err == "relnet: error: run.episodes must be positive, got 0\n"
+    assert not out.exists()

@@ -296,6 +296,8 @@ def test_a_value_of_the_wrong_type_is_refused_naming_the_key(
         ("learner.lr", "3e-4", 3e-4),
         ("run.seeds", "4, 2,9", (4, 2, 9)),
         ("network.hidden", [8, 4], (8, 4)),
+        ("run.freeze", "", ()),  # --set run.freeze= clears a preset's freeze
+        ("run.freeze", [], ()),
     ],
 )
 def test_command_line_text_becomes_the_fields_type(key: str, text: object, value: object) -> None:
@@ -434,3 +436,42 @@ def test_empty_command_line_text_stays_empty() -> None:
     assert yaml_scalar("") == ""
     assert yaml_scalar("  ") == ""
     assert yaml_scalar("[1, 2]") == [1, 2]
+
+
+def test_explicit_sizes_are_what_the_trainer_allocates_draws_and_mixes_with() -> None:
+    """Each size set explicitly shapes the run: replay picks (grad steps x batch), the
+    replay ring, QMIX's hyper-network widths."""
+    config = TrainConfig()
+    settings = {"run.seeds": "0,1", "network.hidden": "8", "run.tensorboard": False}
+    settings |= {"replay.batch_size": 4, "learner.grad_steps": 3, "replay.capacity": 64}
+    settings |= {"mixer.name": "qmix", "mixer.embed_dim": 8, "mixer.hypernet_dim": 16}
+    for key, value in settings.items():
+        config.set(key, value)
+    trainer = Trainer(config)
+    assert tuple(trainer._draw()[1].shape) == (3, 2, 4)
+    assert {v.shape[:2] for v in trainer.replay.data.values()} == {(2, 64)}
+    A, E, H, D = 2, 8, 16, trainer.env.state_dim
+    per_seed = D * (2 * H + 2 * E) + 2 * H + 2 * E + H * A * E + A * E + H * E + E + E + 1
+    assert sum(p.numel() for p in trainer.learner.mixer.parameters()) == 2 * per_seed
+
+
+def test_reward_centring_alone_is_kept() -> None:
+    """``learner.reward_center`` without scaling: statistics are kept, and they centre."""
+    config = TrainConfig()
+    for key, value in {"learner.reward_center": True, "learner.reward_scale": False}.items():
+        config.set(key, value)
+    config.set("network.hidden", "8")
+    stats = Trainer(config).learner.reward_scale
+    assert stats is not None
+    assert (stats.center, stats.scale) == (True, False)
+
+
+def test_a_networks_defaults_come_under_an_unregistered_envs_measured_settings() -> None:
+    """A GRU on an env without a registry entry: the generic settings' gradient steps
+    (20), the network's own widths."""
+    config = TrainConfig()
+    config.set("env.name", "tests.odd_env:OddEnv")
+    config.set("network.kind", "gru")
+    resolved = resolve_config(config)
+    assert resolved.learner.grad_steps == 20
+    assert resolved.network.hidden == (64, 64)

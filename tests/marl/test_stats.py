@@ -108,6 +108,14 @@ def test_a_curve_that_stopped_rising_is_not(shape) -> None:
 def test_noise_alone_is_not_a_rise_and_ten_tests_are_needed() -> None:
     assert still_rising(_curves(lambda x: 0.0 * x, noise=0.5)) is None
     assert still_rising(_curves(lambda x: x, tests=9)) is None
+    assert still_rising(_curves(lambda x: x, tests=10)) is not None  # ten are enough
+
+
+def test_three_rising_seeds_of_four_are_a_rise_two_are_not() -> None:
+    x = np.linspace(0.0, 1.0, 20)
+    rising, falling = x.tolist(), (0.5 - 0.1 * x).tolist()
+    assert still_rising([rising] * 3 + [falling]) is not None
+    assert still_rising([rising] * 2 + [falling] * 2) is None
     assert still_rising(_curves(lambda x: x, seeds=1, noise=0.0)) is not None  # one seed
 
 
