@@ -1024,6 +1024,72 @@ BUGS: list[tuple] = [
         "    pass",
         ["tests/cli/test_sweep.py"],
     ),
+    (
+        "a Gymnasium multi-agent env's agents left after another finished read their rewards by "
+        "their place among those left, not their own index",
+        "relnet_envs/gymma.py",
+        "        rewards = {a: float(reward_A[index[a]]) for a in live}",
+        "        rewards = {a: float(reward_A[i]) for i, a in enumerate(live)}",
+        ["tests/envs/test_gymma.py"],
+    ),
+    (
+        "the same for their terminations",
+        "relnet_envs/gymma.py",
+        "        terms = {a: term_A[index[a]] for a in live}",
+        "        terms = {a: term_A[i] for i, a in enumerate(live)}",
+        ["tests/envs/test_gymma.py"],
+    ),
+    (
+        "relnet design --verify counts a failed seed",
+        "relnet_marl/design.py",
+        "        None not in values and want.holds(dict(zip(agents, values, strict=True)))",
+        "        want.holds(dict(zip(agents, values, strict=True)))",
+        ["tests/marl/test_design.py"],
+    ),
+    (
+        "an agent absent at reset shows the previous episode's observation (and its part of the "
+        "global state)",
+        "relnet_marl/adapter.py",
+        "        self._obs_SAO[:] = 0.0\n",
+        "",
+        ["tests/marl/test_adapter.py"],
+    ),
+    (
+        "relnet solve --graph FILE takes the file's agent order for the env's",
+        "relnet_marl/cli.py",
+        "    weights = resolve_graph(args.graph).for_agents(core.agents).weights().tolist()",
+        "    weights = resolve_graph(args.graph).weights().tolist()",
+        ["tests/cli/test_cli.py"],
+    ),
+    (
+        "relnet graphs show prints the matrix transposed (columns as the carers)",
+        "relnet_marl/cli.py",
+        "    for name, row in zip(agents, graph.matrix(), strict=True):",
+        "    for name, row in zip(agents, graph.matrix().T, strict=True):",
+        ["tests/cli/test_cli.py"],
+    ),
+    (
+        "relnet graphs show FILE --env checks a file's agents but shows them in the file's order",
+        "relnet_marl/cli.py",
+        "        graph = graph.for_agents(tuple(env.possible_agents))",
+        "        graph.for_agents(tuple(env.possible_agents))",
+        ["tests/cli/test_cli.py"],
+    ),
+    (
+        "the report's training curves drawn at each moving window's first episode, not its last",
+        "relnet_marl/report.py",
+        '        "episodes": episodes[window - 1 :][keep].tolist(),',
+        '        "episodes": episodes[: len(episodes) - window + 1][keep].tolist(),',
+        ["tests/cli/test_report.py"],
+    ),
+    (
+        "the report's training band from the population standard deviation, too narrow for a "
+        "95% interval",
+        "relnet_marl/report.py",
+        "smooth.std(0, ddof=1)",
+        "smooth.std(0)",
+        ["tests/cli/test_report.py"],
+    ),
 ]
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from relnet_marl.cli import main
+from relnet_marl.graphs import resolve_graph
 from tests.conftest import cli_parsers
 
 SMALL = ["--episodes", "3", "--seeds", "2", "--no-progress", "--set", "network.hidden=16,16"]
@@ -74,6 +75,44 @@ def test_graphs_list_and_show(capsys) -> None:
     out = capsys.readouterr().out
     assert "blue: 2" in out
     assert "red: 1" in out
+
+
+def test_graphs_show_prints_rows_as_carers_in_the_envs_order(tmp_path, capsys) -> None:
+    """Graph (b): red cares about blue (row red: 1 1), blue about itself (row blue: 0 1);
+    a file listing its agents the other way round is shown in the env's order."""
+    assert main(["graphs", "show", "b"]) == 0
+    assert _matrix(capsys.readouterr().out) == [
+        ["red", "blue"],
+        ["red", "1", "1"],
+        ["blue", "0", "1"],
+    ]
+    path = tmp_path / "b_reversed.json"
+    graph = resolve_graph("b").to_dict()
+    path.write_text(json.dumps(graph | {"agents": ["blue", "red"]}))
+    assert main(["graphs", "show", str(path), "--env", "switch"]) == 0
+    assert _matrix(capsys.readouterr().out) == [
+        ["red", "blue"],
+        ["red", "1", "1"],
+        ["blue", "0", "1"],
+    ]
+
+
+def _matrix(out: str) -> list[list[str]]:
+    """``graphs show``'s header and matrix rows, split into words."""
+    lines = out.splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("graph "))
+    return [line.split() for line in lines[start + 1 : start + 4]]
+
+
+def test_a_graph_files_weights_are_read_by_agent_name(tmp_path, capsys) -> None:
+    """Graph (c) written with its agents the other way round solves as (c) does."""
+    path = tmp_path / "c_reversed.json"
+    path.write_text(json.dumps(resolve_graph("c").to_dict() | {"agents": ["blue", "red"]}))
+    for graph in ("c", str(path)):
+        assert (
+            main(["solve", "--env", "switch", "--n-agents", "2", "--graph", graph, "--json"]) == 0
+        )
+        assert json.loads(capsys.readouterr().out)["outcomes"] == [{"red": 4.4, "blue": 3.9}]
 
 
 def test_solve_prints_the_optimum_as_json(capsys) -> None:

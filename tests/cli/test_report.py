@@ -16,6 +16,7 @@ from relnet_marl.graphs import resolve_graph
 from relnet_marl.report import (
     build_report,
     comparison_series,
+    curves,
     optimal_outcomes,
     share_at_optimum,
     success_rate,
@@ -89,6 +90,34 @@ def _csv_tests(path: Path) -> tuple[list[int], dict[str, list[float]]]:
     return [int(r["episode"]) for r in rows], {
         a: [float(r[f"test_{a}"]) for r in rows] for a in AGENTS
     }
+
+
+def test_the_training_band_is_each_windows_mean_and_95_ci_at_its_last_episode(
+    tmp_path: Path,
+) -> None:
+    """40 episodes: a 2-episode moving average, drawn at each window's last episode, its
+    band 1.96 standard errors over the seeds (sample standard deviation)."""
+    exp = EXPERIMENTS["rc_bc-b"]
+    config = exp.config(tuple(SEEDS))
+    config.run.episodes, config.run.test_every = 40, 20
+    run = RunDir(tmp_path / "run")
+    run.start(config, resolve_graph(exp.graph).for_agents(AGENTS))
+    writer = RunLogger(run, SEEDS, AGENTS, tensorboard=False)
+    train_ESA = np.array([[[e * (s + 1) % 7, e % 3 - s] for s in SEEDS] for e in range(1, 41)])
+    for e in range(1, 41):
+        test_SA = np.zeros((2, 2)) if e % 20 == 0 else None
+        writer.episode(EpisodeRecord(e, train_ESA[e - 1], test_SA, 0.5, np.array([0.1, 0.2])))
+    final = {a: {"mean": 0.0, "ci95": 0.0, "per_seed": [0.0, 0.0]} for a in AGENTS}
+    writer.finish({"env": exp.env, "seeds": SEEDS, "final": final})
+    data = curves(run.path, {"final": final, "seeds": SEEDS})
+    assert data["episodes"] == list(range(2, 41))
+    smooth_ESA = (train_ESA[1:] + train_ESA[:-1]) / 2
+    for i, agent in enumerate(AGENTS):
+        mean = np.round(smooth_ESA[:, :, i].mean(1), 4)
+        half = np.round(1.96 * smooth_ESA[:, :, i].std(1, ddof=1) / math.sqrt(2), 4)
+        assert data["train_mean"][agent] == pytest.approx(mean.tolist(), abs=1e-9)
+        assert data["train_ci95"][agent] == pytest.approx(half.tolist(), abs=1e-9)
+    assert max(data["train_ci95"]["red"]) > 0
 
 
 def test_curves_keep_every_seeds_test_rows(report: Path) -> None:

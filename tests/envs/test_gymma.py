@@ -32,12 +32,13 @@ LBF, RWARE = "Foraging-8x8-2p-2f-coop-v3", "rware-tiny-2ag-v2"
 class ToyTeam(gymnasium.Env):
     """Two agents, ``Tuple`` spaces, a step limit of 5 it reports as ``terminated`` (as
     lbforaging and rware do). Agent 1 ends the episode for itself by playing 1 (per-agent
-    flags); both playing 2 ends it for the team (one flag)."""
+    flags), agent 0 too with ``first_out``; both playing 2 ends it for the team (one
+    flag)."""
 
-    def __init__(self, per_agent: bool = True) -> None:
+    def __init__(self, per_agent: bool = True, first_out: bool = False) -> None:
         self.observation_space = spaces.Tuple([spaces.Box(0.0, 9.0, (2,), np.float32)] * 2)
         self.action_space = spaces.Tuple([spaces.Discrete(3)] * 2)
-        self.max_steps, self.per_agent = 5, per_agent
+        self.max_steps, self.per_agent, self.first_out = 5, per_agent, first_out
 
     def reset(self, seed=None, options=None):
         super().reset(seed=seed)
@@ -52,8 +53,9 @@ class ToyTeam(gymnasium.Env):
         self.t += 1
         team_end = list(actions) == [2, 2]
         self.out[1] = self.out[1] or actions[1] == 1
+        self.out[0] = self.out[0] or (self.first_out and actions[0] == 1)
         done = team_end or self.t >= self.max_steps
-        term = [done, done or self.out[1]] if self.per_agent else done
+        term = [done or self.out[0], done or self.out[1]] if self.per_agent else done
         return self._obs(), [float(a) for a in actions], term, False, {}
 
 
@@ -105,6 +107,18 @@ def test_termination_before_the_limit_and_agents_that_finish_early() -> None:
     _, _, term, trunc, _ = team.step({"agent_0": 2, "agent_1": 2})  # a team flag, at t=1 < 5
     assert term == {"agent_0": True, "agent_1": True}
     assert not any(trunc.values())
+
+
+def test_an_agent_left_after_the_first_finished_gets_its_own_reward_and_flags() -> None:
+    """Agent 0 out first: agent 1, alone, is read from its own index, not from the
+    first place of the agents left."""
+    env = GymmaParallelEnv("ToyTeam-v0", first_out=True)
+    env.reset(seed=0)
+    _, rew, term, _, _ = env.step({"agent_0": 1, "agent_1": 0})
+    assert (rew, term) == ({"agent_0": 1.0, "agent_1": 0.0}, {"agent_0": True, "agent_1": False})
+    assert env.agents == ["agent_1"]
+    _, rew, term, trunc, _ = env.step({"agent_1": 2})  # agent 0 is stepped with 0
+    assert (rew, term, trunc) == ({"agent_1": 2.0}, {"agent_1": False}, {"agent_1": False})
 
 
 def test_the_trainer_bootstraps_at_the_limit_and_not_after_a_termination() -> None:

@@ -542,13 +542,16 @@ def test_a_finished_copy_idles_while_the_others_go_on() -> None:
 
 
 def test_an_agent_absent_at_reset_masks_nothing_stale() -> None:
-    """y is not in the episode at reset: it is not live and its mask is its default, whatever
-    the previous episode left."""
+    """y is not in the episode at reset: it is not live, its mask is its default and its
+    observation zero, whatever the previous episode left."""
     vec = _vec(n_copies=1, faulty_copy=0, fault="absent", fault_step=0)
     vec._mask_SAK[:] = False  # what a previous episode might have left
+    vec._obs_SAO[:] = 7.0
     step, live = vec.reset([0])
     assert live.tolist() == [[True, False]]
     assert step.mask_SAK.tolist() == [[[True, True, True], [True, True, True]]]
+    assert not step.obs_SAO[0, 1].any()  # nor its observation, nor its part of the state
+    assert not step.state_SD[0, vec._obs_sizes[0] :].any()
 
 
 def test_what_a_step_shows_has_the_documented_dtypes() -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -318,3 +319,15 @@ def test_relnet_design_avoid_moves_the_written_graph_off_the_runs_traps(
     assert moved[0] > plain[0] + 0.1
     wanted = design.parse_want([want[3]], None, ("red", "blue"))
     assert _unique(_model("switch", n_agents=2), moved, wanted)
+
+
+@pytest.mark.parametrize(
+    ("want", "order"), [(["red=-4", "blue=7"], None), ([], "blue,red")], ids=["returns", "order"]
+)
+def test_a_failed_seed_misses_the_want_and_the_others_are_counted(want, order) -> None:
+    """A failed seed's returns are None: it is no seed at the want (not a crash)."""
+    agents = ("red", "blue")
+    summary = {"final": {"red": {"per_seed": [-4.0, None]}, "blue": {"per_seed": [7.0, None]}}}
+    result = SimpleNamespace(agents=agents)
+    share = design.verified(result, design.parse_want(want, order, agents), summary)
+    assert share == {"seeds": 2, "holds": 1, "holds_per_seed": [True, False]}
