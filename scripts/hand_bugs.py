@@ -1090,6 +1090,20 @@ BUGS: list[tuple] = [
         "smooth.std(0)",
         ["tests/cli/test_report.py"],
     ),
+    (
+        "relnet eval --render draws the target network's greedy episode, not the online network's",
+        "relnet_marl/render.py",
+        "    Collector(vec, trainer.learner.net, S).rollout",
+        "    Collector(vec, trainer.learner.target_net, S).rollout",
+        ["tests/cli/test_cli.py"],
+    ),
+    (
+        "relnet eval --render draws the first seed's copy whichever seed is chosen",
+        "relnet_marl/render.py",
+        "            frames.append(envs[seed_index].render())",
+        "            frames.append(envs[0].render())",
+        ["tests/cli/test_cli.py"],
+    ),
 ]
 
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from relnet_marl.cli import main
@@ -199,6 +200,39 @@ def test_eval_renders_a_gif_of_the_greedy_episode(capsys, tmp_path, kind: str) -
 
     with Image.open(gif) as image:
         assert image.n_frames >= 2
+
+
+def test_the_rendered_frames_are_the_chosen_seeds_greedy_episode(tmp_path) -> None:
+    """Seed 1's greedy episode, of the online network (moved away from the target here),
+    replayed action by action through a fresh env: the same frames, one per step and the
+    first, none after the seed's agents are done."""
+    import torch
+
+    from relnet_marl.envs import make_env
+    from relnet_marl.render import greedy_frames
+    from relnet_marl.run.session import load_trainer
+
+    out = tmp_path / "run"
+    assert main(["train", "--out", str(out), *SMALL, "--seeds", "0,1", "--workers", "1"]) == 0
+    trainer = load_trainer(out)
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in trainer.learner.net.parameters():
+            p.add_(torch.randn(p.shape, generator=gen))
+    frames = greedy_frames(trainer, seed_index=1)
+    trainer.collector.rollout([0, 0], 0.0, None)
+    buffers = trainer.collector.buffers
+    env = make_env(trainer.config.env, render_mode="rgb_array")
+    env.reset(seed=0)
+    expected = [env.render()]
+    for t in range(len(frames) - 1):
+        live = buffers.alive[1, t].tolist()
+        actions = buffers.action[1, t].tolist()
+        env.step({a: actions[i] for i, a in enumerate(env.possible_agents) if live[i]})
+        expected.append(env.render())
+    assert not env.agents or len(frames) == trainer.env.max_steps + 1
+    assert len(frames) == len(expected) > 1
+    assert all(np.array_equal(f, e) for f, e in zip(frames, expected, strict=True))
 
 
 def test_train_from_an_experiment_preset() -> None:
