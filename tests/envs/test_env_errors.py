@@ -62,6 +62,15 @@ def test_step_errors(mod) -> None:
     with pytest.raises(ValueError, match="must be a dict"):
         env.step([0, 0])
     env.step({"red": np.int64(4), "blue": np.array(4)})  # numpy integers are fine
+    with pytest.raises(ValueError, match="outside Discrete"):
+        env.step({"red": 1.5, "blue": 0})  # not played as LEFT
+
+
+@pytest.mark.parametrize("mod", [switch_v0, resource_grid_v0])
+def test_max_steps_and_max_cycles_that_agree_are_one_limit(mod) -> None:
+    """Both may be given (relnet gives ``max_steps`` beside a user's ``max_cycles``) if
+    they agree."""
+    assert mod.parallel_env(max_steps=7, max_cycles=7).max_steps == 7
 
 
 def test_action_for_finished_agent_is_rejected() -> None:

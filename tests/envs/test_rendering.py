@@ -54,6 +54,12 @@ def test_resource_grid_rgb_battery_and_consumed_resource() -> None:
     )
     text.reset()
     assert text.render().splitlines() == ["R*.", "...", "B.*", "t=0, red battery 4/4"]
+    text.step({"red": 3, "blue": 4})  # onto the resource, and on past it: drawn consumed
+    text.step({"red": 3, "blue": 4})
+    assert text.render().splitlines() == ["._R", "...", "B.*", "t=2, red battery 2/4"]
+    vertical = resource_grid_v0.parallel_env(scenario="rc_rm", render_mode="ansi")
+    vertical.reset()
+    assert vertical.render().splitlines()[-1] == "t=0, red vertical only"
 
 
 def test_no_render_mode_renders_nothing() -> None:

@@ -124,6 +124,22 @@ def test_scenario_defaults_and_explicit_overrides() -> None:
     assert resource_grid_v0.parallel_env().config.layout == env.config.layout
 
 
+def test_an_explicit_empty_constraint_lifts_the_scenarios() -> None:
+    """``vertical_only=()`` and ``battery={}`` are overrides like any other (docs/envs.md:
+    every argument given overrides the scenario's), not "unset"; one agent's name alone is
+    one agent."""
+    free = resource_grid_v0.parallel_env(scenario="rc_rm", vertical_only=())
+    assert free.config.vertical_only == (False, False)
+    free.reset()
+    assert free.core.action_mask(free.core_state()).all()
+    assert resource_grid_v0.parallel_env(scenario="rc_bc", battery={}).config.battery == (
+        None,
+        None,
+    )
+    one = resource_grid_v0.parallel_env(layout=["R.*", "B.."], vertical_only="red")
+    assert one.config.vertical_only == (True, False)
+
+
 @pytest.mark.parametrize("clock", [False, True])
 def test_observation_vector_layout(clock: bool) -> None:
     env = resource_grid_v0.parallel_env(

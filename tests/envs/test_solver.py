@@ -118,6 +118,8 @@ def test_solver_rejects_bad_weights() -> None:
         solve(core, (1, 1, 1))
     with pytest.raises(ValueError, match="gamma"):
         solve(core, (1, 1), gamma=1.5)
+    with pytest.raises(ValueError, match="gamma"):
+        solve(core, (1, 1), gamma=-0.1)
 
 
 def test_model_is_consistent_with_the_core() -> None:

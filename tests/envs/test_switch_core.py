@@ -9,6 +9,7 @@ import re
 import numpy as np
 import pytest
 
+from relnet_envs import make_core, switch_v0
 from relnet_envs.switch.core import CELL_OBS, SwitchConfig, SwitchCore
 
 
@@ -88,3 +89,20 @@ def test_the_reward_bounds_are_attained(step_cost, goal_reward) -> None:
         seen |= set(np.unique(result.reward_BA).tolist())
     assert seen == {step_cost, goal_reward, 0.0}
     assert core.reward_bounds() == (min(seen), max(seen))
+
+
+def test_the_rewards_given_are_the_ones_the_env_and_its_core_pay() -> None:
+    """Non-default ``goal_reward`` and ``step_cost`` reach both the env and the core (the
+    trainer's and the solver's world): blue walks home in 7 moves, red waits."""
+    kwargs = {"goal_reward": 1.0, "step_cost": -0.5}
+    env, core = switch_v0.parallel_env(**kwargs), make_core("switch", **kwargs)
+    env.reset()
+    state = core.reset(1)
+    paid_env, paid_core = [], []
+    for a in (0, 1, 1, 1, 1, 1, 2):  # blue: down, left x5 along the bridge, up onto (0, 0)
+        _, rewards, *_ = env.step({"red": 4, "blue": a})
+        paid_env.append([rewards["red"], rewards["blue"]])
+        state, result = core.step(state, np.array([[4, a]]))
+        paid_core.append(result.reward_BA[0].tolist())
+    assert paid_env == paid_core
+    assert paid_env == [[-0.5, -0.5]] * 6 + [[-0.5, 1.0]]

@@ -288,6 +288,14 @@ def test_a_yml_file_is_read_as_yaml(tmp_path) -> None:
     assert graph == RelationalGraph(("red", "blue"), (("red", "blue", 0.5),), "care")
 
 
+def test_a_file_without_a_suffix_is_read_as_a_graph_file(tmp_path) -> None:
+    """Not a registered name, and a file: a graph file, whatever its name."""
+    path = tmp_path / "care"
+    path.write_text('{"agents": ["red", "blue"], "edges": [["red", "blue", 0.5]]}')
+    graph = resolve_graph(str(path))
+    assert graph == RelationalGraph(("red", "blue"), (("red", "blue", 0.5),), "care")
+
+
 @pytest.mark.parametrize("suffix", [".json", ".yaml", ".yml"])
 def test_a_missing_graph_file_is_named_with_the_reason(tmp_path, suffix) -> None:
     path = str(tmp_path / f"missing{suffix}")

@@ -238,3 +238,14 @@ def test_the_shared_amd_reference_is_reproduced_under_its_own_variables(tmp_path
             run["command"], tmp_path / str(k), env, "--set", "run.numerics=native"
         )
         assert digests == run["metrics_sha256"], run["command"]
+
+
+def test_native_numerics_put_nothing_into_the_environment(monkeypatch) -> None:
+    """``native`` (the default) pins nothing, so the workers a native run starts compute
+    with their machine's own kernels, as one process would; ``portable`` pins both."""
+    for name in numerics.PORTABLE_ENV:
+        monkeypatch.delenv(name, raising=False)
+    numerics.request("native")
+    assert not set(numerics.PORTABLE_ENV) & set(os.environ)
+    numerics.request("portable")
+    assert {name: os.environ[name] for name in numerics.PORTABLE_ENV} == numerics.PORTABLE_ENV
