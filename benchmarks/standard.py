@@ -3,6 +3,8 @@
 Each (task, algorithm) is a population of seeds trained with relnet's defaults (what
 ``relnet train --env SPEC --set mixer.name=M`` does: no settings of this script's own),
 into ``--out/<task>-<algo>``; a finished run there is reused, a partial one resumed.
+``--set run.workers=N`` splits each population's seeds over N processes, as ``relnet
+train --workers N`` does: the same numbers, in about a seed group's time.
 From every seed's greedy test curve (the trainer's in-training tests, team return = the
 sum of the agents' env rewards) it reports EPyMARL's two metrics (Papoudakis et al.,
 NeurIPS 2021 Datasets and Benchmarks, arXiv 2006.07869):
@@ -37,9 +39,18 @@ from relnet_marl.envs import resolve_config
 from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.metrics import read_metrics
-from relnet_marl.run.session import load_trainer
 from relnet_marl.stats import mean_ci95
-from third_party import Bench, Method, _pm, compare, random_returns, train, train_config
+from third_party import (
+    Bench,
+    Method,
+    _pm,
+    compare,
+    evaluated,
+    random_returns,
+    train,
+    train_config,
+    trained_population,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -369,8 +380,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             run_dir = args.out / f"{name}-{algo}"
             print(f"{name}/{algo}:", file=sys.stderr)
             wall = train(config, run_dir)
-            trainer = load_trainer(run_dir)
-            trained_ESA = trainer.evaluate(args.eval_episodes)
+            trainers = trained_population(run_dir)
+            trainer, trained_ESA = trainers[0], evaluated(trainers, args.eval_episodes)
             if random_ESA is None:
                 random_ESA = random_returns(trainer.config.env, seeds, args.eval_episodes)
             run = {
@@ -378,14 +389,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 "env": task.env,
                 "algo": algo,
                 "episodes": trainer.episodes,
-                "env_steps": trainer.env_steps_S,
+                "env_steps": [n for t in trainers for n in t.env_steps_S],
                 "seeds": seeds,
                 "paper": task.paper.get(algo),
                 "overrides": [o for o in args.set if not o.startswith(HOW_RUN)],
                 "train_wall_s": round(wall, 1),
                 **compare(trained_ESA, random_ESA, trainer.agents),
                 **curve_metrics(run_dir, trainer.agents),
-                "config": trainer.config.to_dict(),
+                "config": resolve_config(config).to_dict(),
             }
             print(
                 f"{name}/{algo}: maximum {_pm(run['maximum'])}, average {_pm(run['average'])},"

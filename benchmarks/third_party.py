@@ -47,8 +47,11 @@ import numpy as np
 from relnet_marl.adapter import ParallelVecEnv
 from relnet_marl.config import UNSET_FALLBACKS, ConfigError, EnvConfig, TrainConfig
 from relnet_marl.envs import GENERIC, make_env, resolve_config
+from relnet_marl.run.directory import RunDir
 from relnet_marl.run.session import load_trainer, open_or_resume
 from relnet_marl.stats import mean_ci95
+from relnet_marl.trainer import Trainer
+from relnet_marl.workers import train_split
 
 ROOT = Path(__file__).resolve().parent.parent
 GRAPHS_DIR = Path(__file__).resolve().parent / "graphs"
@@ -153,8 +156,12 @@ def train_config(
 def train(config: TrainConfig, run_dir: Path) -> float:
     """Train (or resume, or reuse) the run in ``run_dir``; its training wall time in s over
     every sitting that trained it, as its checkpoints count it (a run too long for one
-    sitting is resumed in the next)."""
+    sitting is resumed in the next). ``run.workers`` above 1 splits the seeds over that
+    many processes (``relnet train --workers``); the wall time is then the slowest
+    group's."""
     wall_file = run_dir / "benchmark_wall.json"
+    if (config.run.workers or 1) > 1:
+        return _train_split(config, run_dir, wall_file)
     try:
         run = open_or_resume(config, run_dir)
     except ConfigError as exc:
@@ -170,6 +177,34 @@ def train(config: TrainConfig, run_dir: Path) -> float:
         json.dumps({"train_wall_s": round(cost["wall_s"], 1), "cpu_s": cost["cpu_s"]}) + "\n"
     )
     return cost["wall_s"]
+
+
+def _train_split(config: TrainConfig, run_dir: Path, wall_file: Path) -> float:
+    """``train`` over ``run.workers`` processes: each group's cost from its checkpoint."""
+
+    def log(line: str) -> None:
+        print(f"  {line}", file=sys.stderr)
+
+    try:
+        train_split(config, run_dir, resume=True, log=log)
+    except (ConfigError, ValueError) as exc:
+        raise SystemExit(f"{exc} (pass another --out, or remove the directory)") from None
+    costs = [part.read()[2]["cost"] for part in RunDir(run_dir).parts()]
+    wall = max(cost["wall_s"] for cost in costs)
+    cpu = round(sum(cost["cpu_s"] for cost in costs), 2)
+    wall_file.write_text(json.dumps({"train_wall_s": round(wall, 1), "cpu_s": cpu}) + "\n")
+    return wall
+
+
+def trained_population(run_dir: Path) -> list[Trainer]:
+    """The run's trainers at their last checkpoints: one, or one per group of a split run
+    (in seed order)."""
+    return [load_trainer(part.path) for part in RunDir(run_dir).trained_dirs()]
+
+
+def evaluated(trainers: Sequence[Trainer], episodes: int) -> np.ndarray:
+    """``(E, S, A)`` greedy returns of every seed of ``trainers``, in seed order."""
+    return np.concatenate([trainer.evaluate(episodes) for trainer in trainers], axis=1)
 
 
 def random_returns(env_config: EnvConfig, seeds: Sequence[int], episodes: int) -> np.ndarray:
@@ -307,8 +342,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             run_dir = args.out / f"{name}-{method.name}"
             print(f"{name}/{method.name}:", file=sys.stderr)
             wall = train(config, run_dir)
-            trainer = load_trainer(run_dir)
-            trained_ESA = trainer.evaluate(args.eval_episodes)
+            trainers = trained_population(run_dir)
+            trainer, trained_ESA = trainers[0], evaluated(trainers, args.eval_episodes)
             if random_ESA is None:  # the same env (kwargs, horizon) for every method
                 random_ESA = random_returns(trainer.config.env, seeds, args.eval_episodes)
             run = {

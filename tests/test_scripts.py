@@ -178,3 +178,39 @@ def test_the_share_curves_count_each_tests_seeds_at_the_want(
     curves = design_paper.share_curves("switch2-vdn", {"one": run}, tmp_path / "c.png")
     assert curves == {"one": [[50, 100], [round(1 / 3, 3), 1.0]]}
     assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_a_benchmark_split_over_workers_writes_the_one_process_row(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmarks/standard.py with ``--set run.workers=2``: the seeds trained in two
+    processes (it had trained one, silently), and the row (every seed's evaluation, curve
+    and steps, in seed order) the one-process run's."""
+    pytest.importorskip("lbforaging")
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import standard
+
+    def row(workers: int) -> dict:
+        out = tmp_path / str(workers)
+        argv = ["--tasks", "lbf-5x5", "--algos", "vdn", "--seeds", "3", "--episodes", "12"]
+        argv += [
+            "--eval-episodes",
+            "3",
+            "--set",
+            "run.test_every=4",
+            "--set",
+            "run.test_episodes=2",
+        ]
+        argv += ["--set", f"run.workers={workers}", "--out", str(out), "--results", str(out)]
+        standard.main(argv)
+        return json.loads((out / "results.json").read_text())["runs"][0]
+
+    one, split = row(1), row(2)
+    assert sorted(p.name for p in (tmp_path / "2" / "lbf-5x5-vdn" / "workers").iterdir()) == [
+        "0",
+        "1",
+    ]
+    assert not (tmp_path / "1" / "lbf-5x5-vdn" / "workers").exists()
+    assert len(split["per_seed"]["trained"]) == len(split["env_steps"]) == 3
+    del one["train_wall_s"], split["train_wall_s"]
+    assert split == one
