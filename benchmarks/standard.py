@@ -44,6 +44,7 @@ from third_party import (
     Bench,
     Method,
     _pm,
+    checkpoint_cost,
     compare,
     evaluated,
     random_returns,
@@ -138,13 +139,16 @@ def maximum_and_average(curve_ST: np.ndarray) -> tuple[int, dict[str, float], di
     return best, maximum, {"mean": round(average, 4), "ci95": round(average_ci, 4)}
 
 
-def curve_metrics(run_dir: Path, agents: Sequence[str]) -> dict[str, Any]:
-    """EPyMARL's maximum and average returns from the seeds' greedy test curves."""
+def curve_metrics(run_dir: Path, agents: Sequence[str], until: int | None = None) -> dict[str, Any]:
+    """EPyMARL's maximum and average returns from the seeds' greedy test curves (their
+    tests up to episode ``until``: a run still training, at its last checkpoint)."""
     tests, curves_ST = None, []
-    for path in RunDir(run_dir).metrics_paths():
-        metrics = read_metrics(path, agents)
-        tests = metrics.test_episodes_T
-        curves_ST.append(metrics.test_TA.sum(1))
+    for part in RunDir(run_dir).trained_dirs():
+        for path in part.metrics_paths():
+            metrics = read_metrics(path, agents)
+            kept_T = metrics.test_episodes_T <= (until or metrics.test_episodes_T.max())
+            tests = metrics.test_episodes_T[kept_T]
+            curves_ST.append(metrics.test_TA[kept_T].sum(1))
     curve_ST = np.array(curves_ST)
     best, maximum, average = maximum_and_average(curve_ST)
     means = [mean_ci95(curve_ST[:, t].tolist()) for t in range(curve_ST.shape[1])]
@@ -197,7 +201,7 @@ def figure(
         c = run["curve"]
         mean, half = np.array(c["mean"]), np.array(c["ci95"])
         seeds = f"{len(run['seeds'])} seeds{_legend_terms(run)}"
-        label = f"{run['algo'].upper()}, {run['episodes']} episodes ({seeds})"
+        label = f"{run['algo'].upper()}, {_episodes(run)} episodes ({seeds})"
         (line,) = ax.plot(c["episode"], mean, label=label)
         if "per_seed" in c:  # each seed thin: with few seeds a 95% band says little
             for curve in c["per_seed"]:
@@ -244,7 +248,7 @@ def markdown(results: dict[str, Any], epymarl: dict[str, Any] | None = None) -> 
     for r in results["runs"]:
         paper = TASKS[r["task"]].paper.get(r["algo"], ("-", "-"))
         rows.append(
-            f"| {r['task']} | {r['algo']} | {r['episodes']} | {_steps(r.get('env_steps'))}"
+            f"| {r['task']} | {r['algo']} | {_episodes(r)} | {_steps(r.get('env_steps'))}"
             f" | {len(r['seeds'])}"
             f" | {_settings(r)} | {_pm(r['maximum'])}"
             f" ({r['maximum_at_episode']}) | {_pm(r['average'])} | {_pm(r['trained'])}"
@@ -309,6 +313,13 @@ def _settings(run: dict[str, Any]) -> str:
     return ", ".join(f"`{o}`" for o in run["overrides"] + _unlike_now(run)) or "defaults"
 
 
+def _episodes(run: dict[str, Any]) -> str:
+    """The row's budget, and how far a run still training had got (``--interim``)."""
+    if "reached" in run:
+        return f"{run['reached']} of {run['episodes']}"
+    return str(run["episodes"])
+
+
 def _steps(env_steps_S: Sequence[int | None] | None) -> str:
     """The seeds' mean training steps in millions ("-": a run from before they were
     counted), the unit of the paper's budget."""
@@ -360,6 +371,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
         help="train nothing: merge these results files into --results and redraw its"
         " table and figures (runs made elsewhere, or side by side)",
     )
+    parser.add_argument(
+        "--interim",
+        action="store_true",
+        help="train nothing: report the runs in --out as at their last checkpoints (runs"
+        " still training, or stopped; rerunning without it resumes them)",
+    )
     args = parser.parse_args(argv)
     if args.merge:
         runs = [r for path in args.merge for r in json.loads(path.read_text())["runs"]]
@@ -379,9 +396,10 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             config = train_config(bench, Method(algo), seeds, episodes, args.set)
             run_dir = args.out / f"{name}-{algo}"
             print(f"{name}/{algo}:", file=sys.stderr)
-            wall = train(config, run_dir)
+            wall = checkpoint_cost(run_dir)[0] if args.interim else train(config, run_dir)
             trainers = trained_population(run_dir)
             trainer, trained_ESA = trainers[0], evaluated(trainers, args.eval_episodes)
+            reached = min(t.episode for t in trainers)
             if random_ESA is None:
                 random_ESA = random_returns(trainer.config.env, seeds, args.eval_episodes)
             run = {
@@ -389,13 +407,14 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
                 "env": task.env,
                 "algo": algo,
                 "episodes": trainer.episodes,
+                **({"reached": reached} if reached < trainer.episodes else {}),
                 "env_steps": [n for t in trainers for n in t.env_steps_S],
                 "seeds": seeds,
                 "paper": task.paper.get(algo),
                 "overrides": [o for o in args.set if not o.startswith(HOW_RUN)],
                 "train_wall_s": round(wall, 1),
                 **compare(trained_ESA, random_ESA, trainer.agents),
-                **curve_metrics(run_dir, trainer.agents),
+                **curve_metrics(run_dir, trainer.agents, until=reached),
                 "config": resolve_config(config).to_dict(),
             }
             print(

@@ -189,11 +189,19 @@ def _train_split(config: TrainConfig, run_dir: Path, wall_file: Path) -> float:
         train_split(config, run_dir, resume=True, log=log)
     except (ConfigError, ValueError) as exc:
         raise SystemExit(f"{exc} (pass another --out, or remove the directory)") from None
-    costs = [part.read()[2]["cost"] for part in RunDir(run_dir).parts()]
-    wall = max(cost["wall_s"] for cost in costs)
-    cpu = round(sum(cost["cpu_s"] for cost in costs), 2)
+    wall, cpu = checkpoint_cost(run_dir)
     wall_file.write_text(json.dumps({"train_wall_s": round(wall, 1), "cpu_s": cpu}) + "\n")
     return wall
+
+
+def checkpoint_cost(run_dir: Path) -> tuple[float, float]:
+    """What the run had cost at its last checkpoints, over every sitting: wall time (a
+    split run's slowest group's) and CPU time (its groups' sum), in s."""
+    dirs = RunDir(run_dir).trained_dirs()
+    if not all(d.has_checkpoint() for d in dirs):
+        raise SystemExit(f"{str(run_dir)!r}: no checkpoint of a run there to report")
+    costs = [d.read()[2]["cost"] for d in dirs]
+    return max(c["wall_s"] for c in costs), round(sum(c["cpu_s"] for c in costs), 2)
 
 
 def trained_population(run_dir: Path) -> list[Trainer]:

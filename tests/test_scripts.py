@@ -214,3 +214,53 @@ def test_a_benchmark_split_over_workers_writes_the_one_process_row(
     assert len(split["per_seed"]["trained"]) == len(split["env_steps"]) == 3
     del one["train_wall_s"], split["train_wall_s"]
     assert split == one
+
+
+def test_an_interim_benchmark_report_is_the_runs_last_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """benchmarks/standard.py --interim on a run stopped at episode 10 of 12 (checkpoints
+    every 4): its row is the run at episode 8, the tests up to 8 those of the
+    uninterrupted run, its table says how far it got; the run then resumes to the
+    uninterrupted run's row."""
+    pytest.importorskip("lbforaging")
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    import standard
+    from relnet_marl.run.logger import RunLogger
+
+    def row(out: Path, *extra: str) -> dict:
+        argv = ["--tasks", "lbf-5x5", "--algos", "vdn", "--seeds", "2", "--episodes", "12"]
+        argv += [
+            "--eval-episodes",
+            "2",
+            "--set",
+            "run.test_every=2",
+            "--set",
+            "run.test_episodes=2",
+        ]
+        argv += ["--set", "run.checkpoint_every=4", "--set", "run.workers=1"]
+        standard.main([*argv, "--out", str(out), "--results", str(out), *extra])
+        found = json.loads((out / "results.json").read_text())["runs"][0]
+        del found["train_wall_s"]
+        return found
+
+    full = row(tmp_path / "full")
+    log = RunLogger.episode
+
+    def log_then_die(self, record) -> None:
+        log(self, record)
+        if record.episode == 10:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(RunLogger, "episode", log_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        row(tmp_path / "cut")
+    monkeypatch.setattr(RunLogger, "episode", log)
+    interim = row(tmp_path / "cut", "--interim")
+    assert interim["reached"] == 8
+    assert "reached" not in full
+    assert "| 8 of 12 |" in (tmp_path / "cut" / "results.md").read_text()
+    assert interim["curve"]["episode"] == [2, 4, 6, 8]
+    assert [c[:4] for c in full["curve"]["per_seed"]] == interim["curve"]["per_seed"]
+    assert interim["config"] == full["config"]
+    assert row(tmp_path / "cut") == full
