@@ -11,6 +11,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 import pytest
@@ -180,6 +181,18 @@ def test_the_share_curves_count_each_tests_seeds_at_the_want(
     assert (tmp_path / "c.png").stat().st_size > 0
 
 
+def _lbf_row(standard, out: Path, seeds: int, *sets: str, extra: Sequence[str] = ()) -> dict:
+    """benchmarks/standard.py's row of VDN on LBF 5x5, 12 episodes, tests of 2 episodes,
+    with ``--set`` ``sets``; its wall time left out (it differs between runs)."""
+    argv = ["--tasks", "lbf-5x5", "--algos", "vdn", "--seeds", str(seeds), "--episodes", "12"]
+    argv += ["--eval-episodes", "2", "--set", "run.test_episodes=2"]
+    argv += [arg for item in sets for arg in ("--set", item)]
+    standard.main([*argv, "--out", str(out), "--results", str(out), *extra])
+    found = json.loads((out / "results.json").read_text())["runs"][0]
+    del found["train_wall_s"]
+    return found
+
+
 def test_a_benchmark_split_over_workers_writes_the_one_process_row(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -192,27 +205,13 @@ def test_a_benchmark_split_over_workers_writes_the_one_process_row(
 
     def row(workers: int) -> dict:
         out = tmp_path / str(workers)
-        argv = ["--tasks", "lbf-5x5", "--algos", "vdn", "--seeds", "3", "--episodes", "12"]
-        argv += [
-            "--eval-episodes",
-            "3",
-            "--set",
-            "run.test_every=4",
-            "--set",
-            "run.test_episodes=2",
-        ]
-        argv += ["--set", f"run.workers={workers}", "--out", str(out), "--results", str(out)]
-        standard.main(argv)
-        return json.loads((out / "results.json").read_text())["runs"][0]
+        return _lbf_row(standard, out, 3, "run.test_every=4", f"run.workers={workers}")
 
     one, split = row(1), row(2)
-    assert sorted(p.name for p in (tmp_path / "2" / "lbf-5x5-vdn" / "workers").iterdir()) == [
-        "0",
-        "1",
-    ]
+    parts = tmp_path / "2" / "lbf-5x5-vdn" / "workers"
+    assert sorted(p.name for p in parts.iterdir()) == ["0", "1"]
     assert not (tmp_path / "1" / "lbf-5x5-vdn" / "workers").exists()
     assert len(split["per_seed"]["trained"]) == len(split["env_steps"]) == 3
-    del one["train_wall_s"], split["train_wall_s"]
     assert split == one
 
 
@@ -229,20 +228,8 @@ def test_an_interim_benchmark_report_is_the_runs_last_checkpoint(
     from relnet_marl.run.logger import RunLogger
 
     def row(out: Path, *extra: str) -> dict:
-        argv = ["--tasks", "lbf-5x5", "--algos", "vdn", "--seeds", "2", "--episodes", "12"]
-        argv += [
-            "--eval-episodes",
-            "2",
-            "--set",
-            "run.test_every=2",
-            "--set",
-            "run.test_episodes=2",
-        ]
-        argv += ["--set", "run.checkpoint_every=4", "--set", "run.workers=1"]
-        standard.main([*argv, "--out", str(out), "--results", str(out), *extra])
-        found = json.loads((out / "results.json").read_text())["runs"][0]
-        del found["train_wall_s"]
-        return found
+        sets = ("run.test_every=2", "run.checkpoint_every=4", "run.workers=1")
+        return _lbf_row(standard, out, 2, *sets, extra=extra)
 
     full = row(tmp_path / "full")
     log = RunLogger.episode
