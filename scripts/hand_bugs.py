@@ -1197,6 +1197,41 @@ BUGS: list[tuple] = [
         "    if gamma > 1.0:",
         ["tests/envs/test_solver.py"],
     ),
+    (
+        "the lean warehouse applies a head-on swap directly (rware lets neither robot move)",
+        "relnet_envs/warehouse.py",
+        "or moving & {(a.x, a.y) for a in self.agents}:",
+        ":",
+        ["tests/envs/test_warehouse.py"],
+    ),
+    (
+        "the lean warehouse lets a shelf be carried into a standing one",
+        "relnet_envs/warehouse.py",
+        "                return Action.NOOP, start",
+        "                return action, target",
+        ["tests/envs/test_warehouse.py"],
+    ),
+    (
+        "the lean warehouse pays a delivery to the whole team under individual rewards",
+        "relnet_envs/warehouse.py",
+        "                rewards[agent_id - 1] += 1",
+        "                rewards += 1",
+        ["tests/envs/test_warehouse.py"],
+    ),
+    (
+        "the lean warehouse never restarts the inactivity count at a delivery",
+        "relnet_envs/warehouse.py",
+        "self._cur_inactive_steps = 0 if delivered else self._cur_inactive_steps + 1",
+        "self._cur_inactive_steps += 1",
+        ["tests/envs/test_warehouse.py"],
+    ),
+    (
+        "the lean warehouse's sensed cells one step stale for every robot but the first",
+        "relnet_envs/warehouse.py",
+        "        if agent is self.agents[0]:",
+        "        if agent.id == 2:",
+        ["tests/envs/test_warehouse.py"],
+    ),
 ]
 
 

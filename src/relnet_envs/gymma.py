@@ -88,19 +88,31 @@ LEAN_FORAGING_RELEASE = "2.0.0"
 """The lbforaging release ``relnet_envs.foraging.Foraging`` is tested against, step for step."""
 
 
-def _lean_spec(env_id: str) -> str | EnvSpec:
-    """``env_id``'s spec with ``relnet_envs.foraging.Foraging`` in place of lbforaging's
-    ``ForagingEnv`` (the same episodes, a tenth of the Python) under the release it
-    reproduces; else ``env_id``. (lbforaging 2.0.0 cannot build its grid observation at
-    all: its Box is given the wrong shape, so the vector one is the only one there.)"""
-    spec = gymnasium.spec(env_id)
-    if spec.entry_point != "lbforaging.foraging:ForagingEnv":
-        return env_id
-    if importlib.metadata.version("lbforaging") != LEAN_FORAGING_RELEASE:
-        return env_id
-    from relnet_envs.foraging import Foraging  # here: it imports lbforaging
+LEAN_WAREHOUSE_RELEASE = "2.0.0"
+"""The rware release ``relnet_envs.warehouse.Warehouse`` is tested against."""
 
-    return dataclasses.replace(spec, entry_point=Foraging)
+
+def _lean_spec(env_id: str) -> str | EnvSpec:
+    """``env_id``'s spec with relnet's lean copy in place of the package's env class under
+    the release it reproduces (``relnet_envs.foraging.Foraging`` for lbforaging's
+    ``ForagingEnv``: the same episodes, a tenth of the Python; ``relnet_envs.warehouse.
+    Warehouse`` for rware's: the same observations, built for the team at once); else
+    ``env_id``. (lbforaging 2.0.0 cannot build its grid observation at all: its Box is
+    given the wrong shape, so the vector one is the only one there.)"""
+    spec = gymnasium.spec(env_id)
+    if spec.entry_point == "lbforaging.foraging:ForagingEnv":
+        if importlib.metadata.version("lbforaging") != LEAN_FORAGING_RELEASE:
+            return env_id
+        from relnet_envs.foraging import Foraging  # here: it imports lbforaging
+
+        return dataclasses.replace(spec, entry_point=Foraging)
+    if spec.entry_point == "rware.warehouse:Warehouse":
+        if importlib.metadata.version("rware") != LEAN_WAREHOUSE_RELEASE:
+            return env_id
+        from relnet_envs.warehouse import Warehouse  # here: it imports rware
+
+        return dataclasses.replace(spec, entry_point=Warehouse)
+    return env_id
 
 
 def _per_agent(value: Any, n: int, what: str, env_id: str) -> list:
