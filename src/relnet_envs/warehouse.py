@@ -40,12 +40,12 @@ from rware.warehouse import Warehouse as RwareWarehouse
 
 
 class Warehouse(RwareWarehouse):
-    """rware's ``Warehouse`` whose vector observation is built for the team at once."""
+    """rware's ``Warehouse`` with a lean step and vector observation (module docstring)."""
 
     def _lean(self) -> bool:
-        """Whether rware would build the flattened vector this class reproduces."""
-        images = self.image_obs or self.image_dict_obs
-        return bool(self.fast_obs) and not images and not self.msg_bits
+        """Whether rware would build the flattened vector this class reproduces (rware's
+        ``fast_obs``: flattened observations; without message bits)."""
+        return bool(self.fast_obs) and not self.msg_bits
 
     def step(self, actions: Any) -> tuple:
         if self.msg_bits:
@@ -160,10 +160,7 @@ class Warehouse(RwareWarehouse):
         with each id (has-agent, direction one-hot; id 0, none: ``[0, 1, 0, 0, 0]``) and of
         the shelf with each id (has-shelf, requested)."""
         r, (H, W) = self.sensor_range, self.grid_size
-        if getattr(self, "_ids_2HW", None) is None or self._ids_2HW.shape[1:] != (
-            H + 2 * r,
-            W + 2 * r,
-        ):
+        if getattr(self, "_ids_2HW", None) is None:  # the map's size is the env's for good
             self._ids_2HW = np.zeros((2, H + 2 * r, W + 2 * r), dtype=self.grid.dtype)
         self._ids_2HW[:, r : r + H, r : r + W] = self.grid[[_LAYER_AGENTS, _LAYER_SHELFS]]
         robots = np.zeros((len(self.agents) + 1, 5), dtype=np.float32)

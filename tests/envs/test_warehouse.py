@@ -84,8 +84,9 @@ def test_the_lean_warehouse_plays_rwares_own_episodes(
     assert 0 < rware_steps["lean"] < rware_steps["reference"] / 2, rware_steps
 
 
-def _about_to_deliver(env) -> None:
-    """Robot 1 above the first goal, facing it, carrying the first requested shelf."""
+def _about_to_deliver(env) -> tuple[int, int]:
+    """Robot 1 above the first goal, facing it, carrying the first requested shelf; the
+    shelf's own cell (off the highways, empty now)."""
     from rware.warehouse import Direction
 
     base = env.unwrapped
@@ -94,8 +95,19 @@ def _about_to_deliver(env) -> None:
     for other in base.agents[1:]:  # out of the way
         if (other.x, other.y) in ((x, y), (x, y - 1)):
             other.x, other.y = 0, 0
+    home = shelf.x, shelf.y
     robot.x, robot.y, robot.dir = x, y - 1, Direction.DOWN
     robot.carrying_shelf, shelf.x, shelf.y = shelf, x, y - 1
+    base._recalc_grid()
+    return home
+
+
+def _carried_home(env, home: tuple[int, int]) -> None:
+    """Robot 1 and the shelf it carries back on the shelf's own cell."""
+    base = env.unwrapped
+    robot = base.agents[0]
+    robot.x, robot.y = home
+    robot.carrying_shelf.x, robot.carrying_shelf.y = home
     base._recalc_grid()
 
 
@@ -103,7 +115,9 @@ def _about_to_deliver(env) -> None:
 def test_a_delivery_pays_and_draws_the_next_request_as_rware_does(reward_type: str) -> None:
     """Random play almost never delivers: a robot placed to deliver at the next step, in
     both envs alike, is paid as rware pays it, the next request is drawn from the same
-    stream, the inactivity count starts again, and the episodes go on the same."""
+    stream, the inactivity count starts again; carried back to the shelf's cell and put
+    down, it is paid the second stage (two-stage rewards), once; the episodes go on the
+    same."""
     import gymnasium
     import rware  # noqa: F401  (registers the ids)
     from rware.warehouse import RewardType
@@ -122,11 +136,17 @@ def test_a_delivery_pays_and_draws_the_next_request_as_rware_does(reward_type: s
         env.reset(seed=3)
         for _ in range(5):
             env.step([0, 0])
-        _about_to_deliver(env)
+        home = _about_to_deliver(env)
     queues = [[s.id for s in env.unwrapped.request_queue] for env in envs]
     steps = [env.step([1, 0]) for env in envs]  # forward onto the goal
     assert sum(steps[0][1]) > 0
     for t in range(60):
+        if t == 1:  # the shelf put down where it stood: paid under two-stage rewards
+            assert envs[0].unwrapped.agents[0].carrying_shelf is None
+            assert (sum(steps[0][1]) > 0) == (reward_type == "TWO_STAGE")
+        if t == 3:  # picked up and put down again: the second stage is paid once
+            assert envs[0].unwrapped.agents[0].carrying_shelf is None
+            assert sum(steps[0][1]) == 0
         assert steps[0][1:4] == steps[1][1:4], t
         for theirs, ours in zip(steps[0][0], steps[1][0], strict=True):
             np.testing.assert_array_equal(ours, theirs)
@@ -137,11 +157,25 @@ def test_a_delivery_pays_and_draws_the_next_request_as_rware_does(reward_type: s
         if steps[0][2]:
             break
         actions = rng.integers(5, size=2).tolist()
+        if t == 0:
+            for env in envs:
+                _carried_home(env, home)
+        if t < 3:  # put down, picked up, put down
+            actions = [4, 0]
         steps = [env.step(actions) for env in envs]
 
 
-SITUATIONS = {  # robots' (x, y, direction) on a highway row, and their actions
+SITUATIONS = {  # robots' (x, y, direction[, "carrying"]) on a highway row, and their actions
     "head-on swap": ([(3, 0, "RIGHT"), (4, 0, "LEFT")], [1, 1]),
+    # rware lets a robot with a shelf into a cell with a shelf only behind another carrier
+    "a carrier following a carrier": (
+        [(3, 0, "RIGHT", "carrying"), (7, 0, "UP"), (4, 0, "RIGHT", "carrying")],
+        [1, 0, 1],
+    ),
+    "a carrier into a resting carrier": (
+        [(3, 0, "RIGHT", "carrying"), (4, 0, "UP", "carrying")],
+        [1, 0],
+    ),
     "a chain": ([(3, 0, "RIGHT"), (4, 0, "RIGHT")], [1, 1]),
     "a chain behind a robot at rest": ([(3, 0, "RIGHT"), (4, 0, "RIGHT"), (5, 0, "UP")], [1, 1, 0]),
     "two into one cell": ([(3, 0, "RIGHT"), (5, 0, "LEFT")], [1, 1]),
@@ -164,8 +198,13 @@ def test_robots_in_each_others_way_move_as_in_rware(situation: str) -> None:
     for env in envs:
         env.reset(seed=0)
         base = env.unwrapped
-        for robot, (x, y, facing) in zip(base.agents, robots, strict=False):
+        for k, (robot, (x, y, facing, *carrying)) in enumerate(
+            zip(base.agents, robots, strict=False)
+        ):
             robot.x, robot.y, robot.dir = x, y, Direction[facing]
+            if carrying:
+                robot.carrying_shelf = shelf = base.shelfs[k]
+                shelf.x, shelf.y = x, y
         for k, robot in enumerate(base.agents[len(robots) :]):  # the rest out of the way
             robot.x, robot.y = 9, 10 - k
         base._recalc_grid()
@@ -176,3 +215,41 @@ def test_robots_in_each_others_way_move_as_in_rware(situation: str) -> None:
         np.testing.assert_array_equal(ours, theirs)
     places = [[(a.x, a.y) for a in env.unwrapped.agents] for env in envs]
     assert places[0] == places[1]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"msg_bits": 1},
+        {"observation": "DICT"},
+        {"observation": "IMAGE"},
+        {"observation": "IMAGE_DICT"},
+    ],
+    ids=lambda kwargs: str(kwargs),
+)
+def test_other_observations_and_messages_are_rwares_own(kwargs: dict) -> None:
+    """What the lean code does not reproduce (dictionary and image observations, robots
+    with message bits) is rware's own code, step for step."""
+    import gymnasium
+    import rware  # noqa: F401  (registers the ids)
+    from rware.warehouse import ObservationType
+
+    from relnet_envs.gymma import _lean_spec
+
+    if "observation" in kwargs:
+        kwargs = {"observation_type": ObservationType[kwargs["observation"]], "max_steps": 100}
+    else:
+        kwargs = {**kwargs, "max_steps": 100}
+    env_id = "rware-tiny-4ag-v2"
+    envs = [
+        gymnasium.make(spec, disable_env_checker=True, **kwargs)
+        for spec in (env_id, _lean_spec(env_id))
+    ]
+    obs = [env.reset(seed=2)[0] for env in envs]
+    envs[0].action_space.seed(0)
+    for _ in range(100):
+        np.testing.assert_equal(obs[1], obs[0])
+        actions = envs[0].action_space.sample()
+        steps = [env.step(actions) for env in envs]
+        assert steps[0][1:4] == steps[1][1:4]
+        obs = [step[0] for step in steps]
