@@ -222,9 +222,24 @@ def _import(module: str, spec: str) -> Any:
         raise EnvError(f"env {spec!r}: cannot import {module!r}: {exc}") from None
 
 
+RWARE_BUDGET = Tuned(
+    episodes=8000,
+    why="RWARE's greedy robots deliver nothing in 1000 episodes (tiny-2ag, VDN and QMIX, 3"
+    " seeds each, 0.00 against random play's 0.05); at 8000 episodes (the EPyMARL paper's 4M"
+    " steps, 500 a episode) VDN's deliver 0.85, 0.20 and 0.05 an episode, above the paper's"
+    " 0.12 at best (2026-12-24, docs/training.md#the-fields-standard-benchmarks; larger"
+    " warehouses are harder, so this is their least budget too). About 47 minutes for 3"
+    " seeds on 2 cores through relnet's lean RWARE.",
+)
+"""The budget of every ``rware-*`` id, in place of the generic one (the generic settings stay)."""
+
+
 def _gymma_entry(env_id: str) -> EnvEntry:
     """A Gymnasium multi-agent id (``Tuple`` spaces over agents) through ``GymmaParallelEnv``."""
-    return _unregistered(lambda **kwargs: GymmaParallelEnv(env_id, **kwargs))
+    entry = _unregistered(lambda **kwargs: GymmaParallelEnv(env_id, **kwargs))
+    if env_id.startswith("rware-"):
+        return replace(entry, tuned=(*entry.tuned, RWARE_BUDGET))
+    return entry
 
 
 def lookup(spec: str) -> EnvEntry:

@@ -246,6 +246,25 @@ def test_a_resumed_run_keeps_its_reward_statistics(tmp_path) -> None:
     assert torch.equal(resumed.learner.net.flat_P, full.learner.net.flat_P)
 
 
+def test_rware_ids_get_the_papers_budget_with_the_generic_settings() -> None:
+    """RWARE's robots learn nothing in the generic 1000 episodes: its ids default to 8000
+    (the paper's 4M steps), epsilon still annealed over the generic cap of 2000; LBF's
+    keep the generic budget."""
+    pytest.importorskip("rware")
+    pytest.importorskip("lbforaging")
+    rware = TrainConfig()
+    rware.set("env.name", "rware:rware-tiny-2ag-v2")
+    resolved = resolve_config(rware)
+    assert resolved.run.episodes == 8000
+    assert resolved.exploration.anneal_fraction == 2000 / 8000
+    assert resolved.learner.gamma == GENERIC.settings["learner.gamma"]
+    rware.set("run.episodes", 300)  # what the user sets wins
+    assert resolve_config(rware).run.episodes == 300
+    lbf = TrainConfig()
+    lbf.set("env.name", "lbforaging:Foraging-5x5-2p-1f-v3")
+    assert resolve_config(lbf).run.episodes == 1000
+
+
 def test_envs_without_an_entry_get_the_generic_settings_and_the_paper_worlds_do_not() -> None:
     odd = TrainConfig()
     odd.set("env.name", "tests.odd_env:OddEnv")
