@@ -131,7 +131,7 @@ def paper_equilibria(reproduction: Path) -> dict[str, dict]:
     from relnet_marl import best_response
     from relnet_marl.report import at_optimum, load_summary, optimal_outcomes
     from relnet_marl.run.directory import RunDir
-    from relnet_marl.run.session import load_trainer
+    from relnet_marl.run.session import load_trainers
 
     cache: dict = {}
     found = {}
@@ -139,7 +139,7 @@ def paper_equilibria(reproduction: Path) -> dict[str, dict]:
         run_dir = reproduction / "runs" / exp_id
         if not (run_dir / RunDir.SUMMARY).exists():
             continue
-        trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]
+        trainers = load_trainers(run_dir)
         if any(best_response.unsupported(t) for t in trainers):
             continue  # recurrent or clocked policies: no best responses
         responses = best_response.of_trainers(trainers)

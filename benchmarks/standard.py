@@ -39,6 +39,7 @@ from relnet_marl.envs import resolve_config
 from relnet_marl.figures import pyplot, save_figure
 from relnet_marl.run.directory import RunDir
 from relnet_marl.run.metrics import read_metrics
+from relnet_marl.run.session import load_trainers
 from relnet_marl.stats import mean_ci95
 from third_party import (
     Bench,
@@ -50,7 +51,6 @@ from third_party import (
     random_returns,
     train,
     train_config,
-    trained_population,
 )
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -397,7 +397,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             run_dir = args.out / f"{name}-{algo}"
             print(f"{name}/{algo}:", file=sys.stderr)
             wall = checkpoint_cost(run_dir)[0] if args.interim else train(config, run_dir)
-            trainers = trained_population(run_dir)
+            trainers = load_trainers(run_dir)
             trainer, trained_ESA = trainers[0], evaluated(trainers, args.eval_episodes)
             reached = min(t.episode for t in trainers)
             if random_ESA is None:

@@ -15,7 +15,7 @@ For every (env, method) a population of seeds is trained with ``relnet_marl.trai
 Trainer`` into ``--out/<env>-<method>`` (a finished run there with the same config is
 reused, a partial one resumed). Then, per seed:
 
-* trained: ``load_trainer(run_dir).evaluate(E)``, E greedy episodes of the policy at
+* trained: each of ``load_trainers(run_dir)``'s ``evaluate(E)``, E greedy episodes of the policy at
   the end of training, env reset seeds from the trainer's dedicated evaluation stream;
 * random: the same env (same keyword arguments and horizon) in a
   ``relnet_marl.adapter.ParallelVecEnv``, every live agent taking a uniformly random
@@ -48,7 +48,7 @@ from relnet_marl.adapter import ParallelVecEnv
 from relnet_marl.config import UNSET_FALLBACKS, ConfigError, EnvConfig, TrainConfig
 from relnet_marl.envs import GENERIC, make_env, resolve_config
 from relnet_marl.run.directory import RunDir
-from relnet_marl.run.session import load_trainer, open_or_resume
+from relnet_marl.run.session import load_trainers, open_or_resume
 from relnet_marl.stats import mean_ci95
 from relnet_marl.trainer import Trainer
 from relnet_marl.workers import train_split
@@ -204,12 +204,6 @@ def checkpoint_cost(run_dir: Path) -> tuple[float, float]:
     return max(c["wall_s"] for c in costs), round(sum(c["cpu_s"] for c in costs), 2)
 
 
-def trained_population(run_dir: Path) -> list[Trainer]:
-    """The run's trainers at their last checkpoints: one, or one per group of a split run
-    (in seed order)."""
-    return [load_trainer(part.path) for part in RunDir(run_dir).trained_dirs()]
-
-
 def evaluated(trainers: Sequence[Trainer], episodes: int) -> np.ndarray:
     """``(E, S, A)`` greedy returns of every seed of ``trainers``, in seed order."""
     return np.concatenate([trainer.evaluate(episodes) for trainer in trainers], axis=1)
@@ -350,7 +344,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             run_dir = args.out / f"{name}-{method.name}"
             print(f"{name}/{method.name}:", file=sys.stderr)
             wall = train(config, run_dir)
-            trainers = trained_population(run_dir)
+            trainers = load_trainers(run_dir)
             trainer, trained_ESA = trainers[0], evaluated(trainers, args.eval_episodes)
             if random_ESA is None:  # the same env (kwargs, horizon) for every method
                 random_ESA = random_returns(trainer.config.env, seeds, args.eval_episodes)

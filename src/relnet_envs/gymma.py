@@ -92,27 +92,36 @@ LEAN_WAREHOUSE_RELEASE = "2.0.0"
 """The rware release ``relnet_envs.warehouse.Warehouse`` is tested against."""
 
 
+_LEAN: dict[str, tuple[str, str, str]] = {
+    "lbforaging.foraging:ForagingEnv": (
+        "lbforaging",
+        LEAN_FORAGING_RELEASE,
+        "relnet_envs.foraging:Foraging",
+    ),
+    "rware.warehouse:Warehouse": (
+        "rware",
+        LEAN_WAREHOUSE_RELEASE,
+        "relnet_envs.warehouse:Warehouse",
+    ),
+}
+"""A package's env class -> (the package, the release relnet's lean copy reproduces, that
+copy as ``module:Class``)."""
+
+
 def _lean_spec(env_id: str) -> str | EnvSpec:
     """``env_id``'s spec with relnet's lean copy in place of the package's env class under
     the release it reproduces (``relnet_envs.foraging.Foraging`` for lbforaging's
-    ``ForagingEnv``: the same episodes, a tenth of the Python; ``relnet_envs.warehouse.
-    Warehouse`` for rware's: the same observations, built for the team at once); else
-    ``env_id``. (lbforaging 2.0.0 cannot build its grid observation at all: its Box is
-    given the wrong shape, so the vector one is the only one there.)"""
+    ``ForagingEnv``, ``relnet_envs.warehouse.Warehouse`` for rware's: the same episodes,
+    a lean step and observation); else ``env_id``. (lbforaging 2.0.0 cannot build its grid
+    observation at all: its Box is given the wrong shape, so the vector one is the only
+    one there.)"""
     spec = gymnasium.spec(env_id)
-    if spec.entry_point == "lbforaging.foraging:ForagingEnv":
-        if importlib.metadata.version("lbforaging") != LEAN_FORAGING_RELEASE:
-            return env_id
-        from relnet_envs.foraging import Foraging  # here: it imports lbforaging
-
-        return dataclasses.replace(spec, entry_point=Foraging)
-    if spec.entry_point == "rware.warehouse:Warehouse":
-        if importlib.metadata.version("rware") != LEAN_WAREHOUSE_RELEASE:
-            return env_id
-        from relnet_envs.warehouse import Warehouse  # here: it imports rware
-
-        return dataclasses.replace(spec, entry_point=Warehouse)
-    return env_id
+    lean = _LEAN.get(spec.entry_point) if isinstance(spec.entry_point, str) else None
+    if lean is None or importlib.metadata.version(lean[0]) != lean[1]:
+        return env_id
+    module, _, cls = lean[2].partition(":")
+    copy = getattr(importlib.import_module(module), cls)  # here: it imports the package
+    return dataclasses.replace(spec, entry_point=copy)
 
 
 def _per_agent(value: Any, n: int, what: str, env_id: str) -> list:

@@ -27,7 +27,7 @@ from relnet_envs.core import VectorCore
 from relnet_envs.solver import JointModel, solve
 from relnet_marl.envs import make_core
 from relnet_marl.run.directory import RunDir
-from relnet_marl.run.session import load_trainer
+from relnet_marl.run.session import load_trainers
 from relnet_marl.trainer import Trainer
 
 Policy = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -208,7 +208,7 @@ def traps(run_dir: Path, misses: Callable[[dict[str, float]], bool]) -> list[Tra
     an equilibrium under their own weights; ``UnsupportedRunError`` naming why, where best
     responses cannot be computed."""
     summary = RunDir(run_dir).read_summary()
-    trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]
+    trainers = load_trainers(run_dir)
     found = []
     for response in of_trainers(trainers):
         i = list(summary["seeds"]).index(response.seed)

@@ -670,13 +670,12 @@ def _warn_if_rising(out: Path, agents: Sequence[str]) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
-    from relnet_marl.run.directory import RunDir
-    from relnet_marl.run.session import load_trainer
+    from relnet_marl.run.session import load_trainers
     from relnet_marl.stats import mean_ci95
 
     if args.episodes < 1:
         raise UsageError(f"--episodes must be positive, got {args.episodes}")
-    trainers = [load_trainer(run.path) for run in RunDir(args.run_dir).trained_dirs()]
+    trainers = load_trainers(args.run_dir)
     trainer = trainers[0]
     found = _best_responses(trainers) if args.best_response else None
     seeds = [seed for t in trainers for seed in t.seeds]
@@ -891,10 +890,9 @@ def _equilibria(run_dir: Path) -> dict:
     """Which trained seeds are at an equilibrium of their team game (``{}`` where best
     responses cannot be computed, with a note)."""
     from relnet_marl import best_response
-    from relnet_marl.run.directory import RunDir
-    from relnet_marl.run.session import load_trainer
+    from relnet_marl.run.session import load_trainers
 
-    trainers = [load_trainer(run.path) for run in RunDir(run_dir).trained_dirs()]
+    trainers = load_trainers(run_dir)
     try:
         found = best_response.of_trainers(trainers)
     except best_response.UnsupportedRunError as exc:

@@ -99,6 +99,12 @@ def load_trainer(run_dir: str | Path) -> Trainer:
     return _load(RunDir(run_dir))[0]
 
 
+def load_trainers(run_dir: str | Path) -> list[Trainer]:
+    """Every trainer of a run directory at its last checkpoint: one, or one per group of
+    seeds of a split run, in seed order (``relnet eval``, best responses, benchmarks)."""
+    return [load_trainer(part.path) for part in RunDir(run_dir).trained_dirs()]
+
+
 def _resume(config: ResolvedConfig, run_dir: RunDir) -> OpenRun:
     if not run_dir.has_checkpoint():
         run_dir.clear()
